@@ -1,0 +1,17 @@
+"""Shared test settings: a repo-local table cache and a hypothesis profile sized for 2 cores."""
+
+import os
+from pathlib import Path
+
+from hypothesis import HealthCheck, settings
+
+# Per-map tables (planner, rays) are cached by content hash; a repo-local folder keeps repeated
+# runs fast and never touches the user's cache. A fresh clone recomputes them once per run.
+os.environ.setdefault("PURSUIT_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".cache" / "pursuit"))
+os.environ.setdefault("WANDB_MODE", "offline")
+os.environ.setdefault("WANDB_SILENT", "true")
+
+settings.register_profile(
+    "ci", max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
