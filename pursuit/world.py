@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import zipfile
+import zlib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -20,7 +22,7 @@ import torch
 # The 26 neighbour offsets of a voxel, in a fixed order shared by the planner (next-hop codes) and
 # sensing (LiDAR ray directions): lexicographic over (dx, dy, dz) in {-1, 0, 1}^3 without (0, 0, 0).
 NEIGHBOUR_OFFSETS = torch.tensor(
-    [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1) if (dx, dy, dz) != (0, 0, 0)],
+    [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1) if (dx, dy, dz) != (0,) * 3],
     dtype=torch.long,
 )
 
@@ -34,14 +36,16 @@ class MapFormatError(ValueError):
 class VoxelMap:
     """An occupancy grid with its voxel size and metadata (generator, seed, parameters)."""
 
-    def __init__(self, occupancy: torch.Tensor | np.ndarray, voxel_size: float = 6.0, meta: dict | None = None):
+    def __init__(
+        self, occupancy: torch.Tensor | np.ndarray, voxel_size: float = 6.0, meta: dict | None = None
+    ):
         occ = torch.as_tensor(occupancy)
         if occ.ndim != 3:
             raise MapFormatError(f"occupancy must be 3-D [x, y, z], got shape {tuple(occ.shape)}")
         if min(occ.shape) < 1:
             raise MapFormatError(f"occupancy has an empty axis: shape {tuple(occ.shape)}")
-        if not voxel_size > 0:
-            raise MapFormatError(f"voxel_size must be positive, got {voxel_size}")
+        if not (voxel_size > 0 and math.isfinite(voxel_size)):
+            raise MapFormatError(f"voxel_size must be positive and finite, got {voxel_size}")
         self.occupancy = occ.to(torch.bool).cpu().contiguous()
         self.voxel_size = float(voxel_size)
         self.meta: dict[str, Any] = dict(meta or {})
@@ -92,6 +96,13 @@ class VoxelMap:
         if self._largest is None:
             self._largest = _largest_component(~self.occupancy)
         return self._largest
+
+    def copy(self) -> VoxelMap:
+        """An independent copy (occupancy and meta), keeping the computed component mask."""
+        meta = json.loads(json.dumps(self.meta))
+        out = VoxelMap(self.occupancy.clone(), voxel_size=self.voxel_size, meta=meta)
+        out._largest = None if self._largest is None else self._largest.clone()
+        return out
 
     # ----- identity and files ---------------------------------------------------------------
     def content_hash(self) -> str:
@@ -150,35 +161,53 @@ class VoxelMap:
                 meta = json.loads(str(data["meta"]))
         except MapFormatError:
             raise
-        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as err:
-            raise MapFormatError(f"map file {path} is corrupt or truncated ({type(err).__name__}); {fix}") from None
+        except (OSError, ValueError, TypeError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as err:
+            why = "bad compressed data" if isinstance(err, zlib.error) else type(err).__name__
+            raise MapFormatError(f"map file {path} is corrupt or truncated ({why}); {fix}") from None
+        if not isinstance(meta, dict):
+            kind = type(meta).__name__
+            raise MapFormatError(f"map file {path} holds meta of type {kind}, expected a dict; {fix}")
         if occ.ndim != 3 or occ.dtype not in (np.uint8, np.bool_) or (occ.size and occ.max() > 1):
             raise MapFormatError(
                 f"map file {path} holds occupancy of shape {occ.shape} and dtype {occ.dtype}; "
                 f"expected a 3-D 0/1 grid; {fix}"
             )
-        return cls(torch.from_numpy(occ.astype(bool)), voxel_size=voxel_size, meta=meta)
+        try:
+            return cls(torch.from_numpy(occ.astype(bool)), voxel_size=voxel_size, meta=meta)
+        except MapFormatError as err:  # say which file
+            raise MapFormatError(f"map file {path}: {err}; {fix}") from None
 
     def __repr__(self) -> str:
         name = self.meta.get("name", "unnamed")
         return f"VoxelMap({name!r}, shape={self.shape}, voxel_size={self.voxel_size})"
 
 
+def _box_max(labels: torch.Tensor) -> torch.Tensor:
+    """Maximum over each voxel's 3x3x3 neighbourhood (zero outside the grid), one axis at a time:
+    a box maximum is separable, and three shifted maxima are much cheaper than a 3-D max-pool."""
+    out = labels
+    for axis in range(3):
+        n = out.shape[axis]
+        pad = torch.nn.functional.pad(out, [0, 0] * (2 - axis) + [1, 1])  # pad's list starts at the last axis
+        side = torch.maximum(pad.narrow(axis, 0, n), pad.narrow(axis, 2, n))
+        out = torch.maximum(side, out)
+    return out
+
+
 def _largest_component(free: torch.Tensor) -> torch.Tensor:
     """Largest 26-connected component by label propagation: each free voxel repeatedly takes the
-    maximum label in its 3x3x3 neighbourhood (a max-pool), which converges to one label per
-    component. Written in torch so that the tests can check it against scipy independently."""
+    maximum label in its 3x3x3 neighbourhood, which converges to one label per component. Written
+    in torch so that the tests can check it against scipy independently."""
     if not free.any():
         return torch.zeros_like(free)
     n = free.numel()
-    labels = torch.where(free.reshape(-1), torch.arange(1, n + 1, dtype=torch.float64), 0.0).reshape(free.shape)
-    mask = free.to(torch.float64)
-    pool = torch.nn.functional.max_pool3d
+    ids = torch.arange(1, n + 1, dtype=torch.int64).reshape(free.shape)
+    labels = torch.where(free, ids, 0)
     while True:
-        # Several pooling rounds between convergence checks keep the Python overhead low.
+        # Several rounds between convergence checks keep the Python overhead low.
         new = labels
         for _ in range(8):
-            new = pool(new[None, None], kernel_size=3, stride=1, padding=1)[0, 0] * mask
+            new = torch.where(free, _box_max(new), 0)
         if torch.equal(new, labels):
             break
         labels = new
@@ -186,9 +215,22 @@ def _largest_component(free: torch.Tensor) -> torch.Tensor:
     return labels == values[counts.argmax()]
 
 
-# The generators live in their own module; they are re-exported here so that `pursuit.world` is the
-# one import for maps. (Bottom import: `pursuit.maps` needs `VoxelMap` defined above.)
-from pursuit.maps import ZERO_SHOT_MAPS, load_map, stage5_map, tiny_map, urban_canyon  # noqa: E402
+# The generators live in `pursuit.maps` and are re-exported here so that `pursuit.world` is the one
+# import for maps. A lazy module attribute (PEP 562) rather than a bottom import: `pursuit.maps`
+# imports `VoxelMap` from here, and a bottom import broke `import pursuit.maps` done first.
+if TYPE_CHECKING:
+    from pursuit.maps import ZERO_SHOT_MAPS, load_map, stage5_map, tiny_map, urban_canyon
+
+_MAP_EXPORTS = ("ZERO_SHOT_MAPS", "load_map", "stage5_map", "tiny_map", "urban_canyon")
+
+
+def __getattr__(name: str):
+    if name in _MAP_EXPORTS:
+        from pursuit import maps
+
+        return getattr(maps, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "NEIGHBOUR_OFFSETS",

@@ -8,6 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
 # SPEC §7: evader speed (m/s), capture radius (m), visibility gate tau (None = no gate).
 STAGES: dict[int, tuple[float, float, float | None]] = {
     1: (6.0, 12.0, None),
@@ -57,6 +60,14 @@ class EnvConfig:
     shield_distance: float = 3.0
     frontier_period: int = 50  # steps between frontier goal reassignments
     memory_horizon: int = 100  # steps a sighting keeps a pursuer in tracking mode
+    # Project choices of the env helper (docs/environment.md explains each):
+    frontier_min_angle_deg: float = 45.0  # angular suppression between teammates' goal bearings
+    frontier_reach_distance: float = 12.0  # m: a goal this close counts as reached -> reassign
+    explore_cell_voxels: int = 3  # edge of the coarse exploration cells, in voxels (3 -> 18 m)
+    frontier_cell_voxels: int = 6  # edge of the frontier goal cells, in voxels (6 -> 36 m)
+    explore_period: int = 4  # steps between explored-mask updates of a sub-env
+    evader_spawn_min_distance: float = 12.0  # m (2 voxels, SPEC); raised to 2 x capture radius
+    evader_obstacle_distance: float = 12.0  # m: the repulsive evader pushes off obstacles nearer
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def stage_values(self) -> tuple[float, float, float | None]:
@@ -68,4 +79,79 @@ class EnvConfig:
             speed if self.evader_speed is None else float(self.evader_speed),
             radius if self.capture_radius is None else float(self.capture_radius),
             tau,
+        )
+
+
+class EnvConfigError(ValueError):
+    """An env setting that cannot be used; the message names the key and what is allowed."""
+
+
+_CHOICES = {
+    "evader_policy": ("repulsive", "geodesic", "random"),
+    "guidance": ("geodesic", "euclidean"),
+    "credit": ("cgca", "no_gate"),
+}
+
+
+def resolve_env_config(config: EnvConfig | dict | DictConfig | None) -> EnvConfig:
+    """An `EnvConfig` from None (SPEC defaults), an EnvConfig, a dict or a DictConfig.
+
+    Dicts and DictConfigs are merged onto the schema, so a misspelt key or a wrongly typed value
+    raises one `EnvConfigError` line naming it."""
+    if config is None:
+        cfg = EnvConfig()
+    elif isinstance(config, EnvConfig):
+        cfg = config
+    elif isinstance(config, dict | DictConfig):
+        try:
+            merged = OmegaConf.merge(OmegaConf.structured(EnvConfig), config)
+            cfg = OmegaConf.to_object(merged)
+        except OmegaConfBaseException as err:
+            first = str(err).splitlines()[0]
+            key = getattr(err, "full_key", None)
+            where = f"env.{key}: " if key else ""
+            raise EnvConfigError(
+                f"bad env config: {where}{first}; see pursuit/env/config.py for the keys"
+            ) from None
+    else:
+        raise EnvConfigError(
+            f"env config must be None, an EnvConfig, a dict or a DictConfig, got {type(config)}"
+        )
+    _validate(cfg)
+    return cfg
+
+
+def _validate(cfg: EnvConfig) -> None:
+    for key, allowed in _CHOICES.items():
+        if getattr(cfg, key) not in allowed:
+            raise EnvConfigError(f"env.{key} must be one of {list(allowed)}, got {getattr(cfg, key)!r}")
+    if cfg.stage not in STAGES:
+        raise EnvConfigError(f"env.stage must be one of {sorted(STAGES)}, got {cfg.stage}")
+    if cfg.num_pursuers != 4:
+        raise EnvConfigError(
+            f"env.num_pursuers must be 4 (the 83-D layout has a 4-way ID and 3 teammates), "
+            f"got {cfg.num_pursuers}"
+        )
+    if len(cfg.max_speed) != 3 or min(cfg.max_speed) <= 0:
+        raise EnvConfigError(
+            f"env.max_speed must be 3 positive speeds (v_x, v_y, v_z), got {list(cfg.max_speed)}"
+        )
+    positive = (
+        "yaw_rate_max",
+        "visibility_range",
+        "lidar_range",
+        "dt",
+        "max_steps",
+        "frontier_period",
+        "memory_horizon",
+        "explore_cell_voxels",
+        "frontier_cell_voxels",
+    )
+    for key in positive:
+        if not getattr(cfg, key) > 0:
+            raise EnvConfigError(f"env.{key} must be positive, got {getattr(cfg, key)}")
+    speed, radius, _ = cfg.stage_values()
+    if speed < 0 or radius <= 0:
+        raise EnvConfigError(
+            f"env.evader_speed must be >= 0 and env.capture_radius > 0, got {speed}, {radius}"
         )

@@ -49,7 +49,18 @@ BLOCKS: dict[str, Block] = {b.name: b for b in OBS_LAYOUT}
 # Named actor-observation profiles (SPEC §4): lists of block names, in layout order.
 PROFILES: dict[str, tuple[str, ...]] = {
     "full": tuple(b.name for b in OBS_LAYOUT),
-    "lite": ("lidar", "target_dp", "target_dv", "self_v", "self_a", "imu", "guidance", "agent_id", "mode", "delay"),
+    "lite": (
+        "lidar",
+        "target_dp",
+        "target_dv",
+        "self_v",
+        "self_a",
+        "imu",
+        "guidance",
+        "agent_id",
+        "mode",
+        "delay",
+    ),
 }
 
 # Channels the visibility gate withholds (SPEC §7).
@@ -75,3 +86,18 @@ def _check() -> None:
 
 
 _check()
+
+
+def markdown_table() -> str:
+    """The layout as a Markdown table (docs/environment.md embeds exactly this; a test checks it)."""
+    lite = set(PROFILES["lite"])
+    rows = [
+        "| slice | dims | block | content | in lite (50-D) | noise |",
+        "|---|---|---|---|---|---|",
+    ]
+    for b in OBS_LAYOUT:
+        rows.append(
+            f"| {b.start}:{b.stop} | {b.size} | `{b.name}` | {b.description} | "
+            f"{'yes' if b.name in lite else 'no'} | {'yes' if b.continuous else 'no'} |"
+        )
+    return "\n".join(rows)

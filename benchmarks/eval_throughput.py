@@ -1,0 +1,101 @@
+"""Evaluation throughput on the `main` suite (SPEC §10: 3 x 500 Stage-5 episodes within 15 minutes).
+
+    python benchmarks/eval_throughput.py                      # APF+PN, 500 episodes x 3 seeds
+    python benchmarks/eval_throughput.py --episodes 100 --seeds 1
+    python benchmarks/eval_throughput.py --checkpoint outputs/train/.../checkpoints/last.pt
+
+Prints two figures beside the target:
+- measured: the wall time of the suite for the chosen policy, and its episodes/s;
+- worst case: the time of one batched step at num_envs = episodes (random actions, episodes not
+  allowed to end early) x 3000 steps x seeds, i.e. a policy whose every batch holds one timeout.
+  A batch runs until its longest episode ends, so this bounds any policy's suite time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+import torch
+
+TARGET_S = 15 * 60
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--checkpoint", default=None, help="evaluate a trained checkpoint instead of APF+PN")
+    parser.add_argument("--step-probe", type=int, default=50, help="steps timed for the worst-case figure")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+
+    from hydra import compose, initialize_config_dir
+
+    from pursuit.eval_app import CONF_DIR, RandomPolicy, checkpoint_source, scripted_source
+    from pursuit.eval_config import register_configs, suite_settings
+    from pursuit.evaluate import evaluate_suite, make_eval_env, setting_env_config
+    from pursuit.metrics import read_csv
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        suite = compose("eval", overrides=["suite=main"]).suite
+    source = checkpoint_source(args.checkpoint, args.device) if args.checkpoint else scripted_source("apf_pn")
+    total = args.episodes * args.seeds
+    print(
+        f"device: {args.device}, torch threads: {torch.get_num_threads()}, cpus: {os.cpu_count()}, "
+        f"policy: {source.method}, {args.seeds} x {args.episodes} episodes"
+    )
+
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        summaries = evaluate_suite(
+            source,
+            suite,
+            out,
+            episodes=args.episodes,
+            seeds=args.seeds,
+            device=args.device,
+            stats={"n_boot": 200},
+            log=print,
+        )
+        suite_s = time.perf_counter() - start
+        table = read_csv(f"{out}/episodes.csv")
+    # A batch runs until its longest episode ends: the batched steps are the per-seed maxima.
+    batched_steps = sum(int(table["steps"][table["seed"] == s].max()) for s in set(table["seed"].tolist()))
+    steps = summaries["nominal"]["metrics"]["steps"]["mean"]
+    print(
+        f"measured: {suite_s:.1f} s for {total} episodes = {total / suite_s:.2f} episodes/s; mean episode "
+        f"{steps:.0f} steps, {batched_steps} batched steps, {suite_s / batched_steps * 1e3:.1f} ms each "
+        f"(incl. env build and outputs); scaled to 3 x 500: {suite_s * 1500 / total:.0f} s "
+        f"(target {TARGET_S} s)"
+    )
+
+    setting = suite_settings(suite)[0]
+    env_cfg = setting_env_config(source.env_config, setting)
+    env = make_eval_env(source.config, env_cfg, setting, args.episodes, device=args.device)
+    policy = RandomPolicy(env.full_action_spec["agents", "action"].shape, device=args.device)
+    with torch.no_grad():
+        td = env.reset()
+        for i in range(args.step_probe + 5):
+            if i == 5:  # warm-up steps excluded
+                start = time.perf_counter()
+            td = env.step_mdp(env.step(policy(td)))
+        step_s = (time.perf_counter() - start) / args.step_probe
+    worst = step_s * int(env_cfg.max_steps) * 3 * (500 / args.episodes if args.episodes < 500 else 1)
+    print(
+        f"worst case: {step_s * 1e3:.1f} ms per batched step at {args.episodes} envs "
+        f"({args.episodes / step_s:.0f} env-steps/s); 3 batches x {int(env_cfg.max_steps)} steps "
+        f"at 500 envs = {worst:.0f} s (target {TARGET_S} s; assumes linear scaling when --episodes < 500)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""Learning benchmark: OURS-LITE on Stage 1 of the full Stage-5 map, against wall time.
+
+    .venv/bin/python benchmarks/learning.py [--minutes 30] [extra pursuit-train overrides ...]
+
+Trains with the default settings (plus any overrides) for a wall-clock budget, then prints the
+success rate against frames and wall time. "success" is the training success rate over the
+curriculum's window of recent episodes (the last 200 by default), so it is a stochastic policy's.
+SPEC §10 target: >= 0.8 within 30 minutes on this 2-core CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import tempfile
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+from pursuit.train import CONF_DIR, train
+
+TARGET = 0.8
+
+
+def read(out: Path, name: str) -> dict[int, float]:
+    path = next(out.glob(f"csv/*/scalars/{name}.csv"))
+    return {int(step): float(value) for step, value in csv.reader(path.read_text().splitlines())}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, default=30.0)
+    parser.add_argument("--rows", type=int, default=20, help="rows of the printed curve")
+    parser.add_argument("overrides", nargs="*", help="pursuit-train overrides, e.g. train.num_envs=64")
+    args = parser.parse_args()
+    overrides = [
+        "baseline=ours_lite", "logger=csv", "env.map=stage5", "train.curriculum.start_stage=1",
+        "train.curriculum.final_stage=1", f"train.time_limit_min={args.minutes}",
+        "train.total_frames=1000000000", "train.progress=false", *args.overrides,
+    ]
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        cfg = compose("config", overrides=overrides)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        train(cfg, out)
+        recent, batch, elapsed = (read(out, n) for n in
+                                  ("curriculum/recent_success", "episode/success", "time/elapsed_s"))
+    steps = sorted(recent)
+    print(f"OURS-LITE, Stage 1 of the Stage-5 map, {args.minutes} min budget; overrides: {args.overrides}")
+    print(f"{'frames':>12} {'wall s':>8} {'batch success':>14} {'recent success':>15}")
+    for step in steps[:: max(1, len(steps) // args.rows)] + steps[-1:]:
+        print(f"{step:>12} {elapsed[step]:>8.0f} {batch[step]:>14.3f} {recent[step]:>15.3f}")
+    reached = next((s for s in steps if recent[s] >= TARGET), None)
+    if reached is None:
+        print(f"target success >= {TARGET}: not reached; final {recent[steps[-1]]:.3f} "
+              f"after {elapsed[steps[-1]]:.0f} s")
+    else:
+        print(f"target success >= {TARGET}: reached at {reached} frames, {elapsed[reached]:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

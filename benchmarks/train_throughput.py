@@ -1,0 +1,153 @@
+"""Training throughput: pursuit's full loop next to torchrl's MAPPO recipe on VMAS, in one process.
+
+    .venv/bin/python benchmarks/train_throughput.py [--iterations 3] [--num-envs 128] ...
+
+Ours: `pursuit.train.train` (collect with PursuitEnv + transforms, multi-agent GAE, PPO epochs,
+logging, curriculum) at the given batch settings. Reference: the loop of torchrl's
+`sota-implementations/multiagent/mappo_ippo.py` (MAPPO, centralised critic) on VMAS `simple_tag`
+with 4 adversaries (the trained group; the single prey holds still), with the same sub-envs,
+rollout steps, epochs, minibatch and network size. Frames are env steps of the whole batch in
+both. The first iteration of each is warm-up and is not counted. SPEC §10 target: ratio >= 1.0,
+and <= 4 GiB resident at default settings. Needs the `bench` extra (vmas).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.objectives import MAPPOLoss, ValueEstimators
+
+from pursuit.train import CONF_DIR, train
+
+
+def ours(args) -> float:
+    frames_per_batch = args.num_envs * args.rollout_steps
+    overrides = [
+        f"baseline={args.baseline}", "logger=csv", f"device={args.device}", f"env.map={args.map}",
+        f"train.num_envs={args.num_envs}", f"train.rollout_steps={args.rollout_steps}",
+        f"train.num_epochs={args.epochs}", f"train.minibatch_size={args.minibatch}",
+        f"train.total_frames={(args.iterations + 1) * frames_per_batch}", "train.checkpoint_every=0",
+        "train.progress=false", f"train.threads={args.threads}",
+        f"model.actor_cells=[{args.cells},{args.cells}]", f"model.critic_cells=[{args.cells},{args.cells}]",
+        "train.curriculum.start_stage=1", "train.curriculum.final_stage=1",
+    ]
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        cfg = compose("config", overrides=overrides)
+    with tempfile.TemporaryDirectory() as out:
+        train(cfg, out)
+        rows = next(Path(out).glob("csv/*/scalars/time/frames_per_s.csv")).read_text().splitlines()
+    rates = [float(r[1]) for r in csv.reader(rows)][1:]
+    return len(rates) / sum(1.0 / r for r in rates)  # frames-weighted mean: every batch has equal frames
+
+
+def reference(args) -> float:
+    """torchrl's multi-agent PPO recipe, MAPPO flavour, on VMAS simple_tag (4 adversaries)."""
+    from torchrl.envs.libs.vmas import VmasEnv
+
+    torch.manual_seed(0)
+    group = "adversary"
+    env = VmasEnv(scenario="simple_tag", num_envs=args.num_envs, continuous_actions=True, max_steps=100,
+                  device=args.device, seed=0, num_adversaries=4, num_good_agents=1)
+    obs_dim = env.observation_spec[group, "observation"].shape[-1]
+    n_agents, act_dim = env.action_spec[group, "action"].shape[-2:]
+    cells = [args.cells, args.cells]
+    actor_net = nn.Sequential(
+        MultiAgentMLP(obs_dim, 2 * act_dim, n_agents, centralized=False, share_params=True, num_cells=cells,
+                      activation_class=nn.Tanh, device=args.device),
+        NormalParamExtractor(),
+    )
+    actor = ProbabilisticActor(
+        TensorDictModule(actor_net, in_keys=[(group, "observation")],
+                         out_keys=[(group, "loc"), (group, "scale")]),
+        spec=env.full_action_spec_unbatched[group, "action"], in_keys=[(group, "loc"), (group, "scale")],
+        out_keys=[(group, "action")], distribution_class=TanhNormal,
+        distribution_kwargs={"low": -1.0, "high": 1.0}, return_log_prob=True,
+    )
+    prey = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 2, device=obs.device),
+                            in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
+    critic = TensorDictModule(
+        MultiAgentMLP(obs_dim, 1, n_agents, centralized=True, share_params=True, num_cells=cells,
+                      activation_class=nn.Tanh, device=args.device),
+        in_keys=[(group, "observation")], out_keys=[(group, "state_value")],
+    )
+    frames_per_batch = args.num_envs * args.rollout_steps
+    collector = Collector(env, TensorDictSequential(actor, prey), frames_per_batch=frames_per_batch,
+                          total_frames=(args.iterations + 1) * frames_per_batch, device=args.device,
+                          auto_register_policy_transforms=False)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch, device=args.device),
+                          sampler=SamplerWithoutReplacement(), batch_size=args.minibatch)
+    loss_module = MAPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=0.01)
+    loss_module.set_keys(reward=(group, "reward"), action=(group, "action"),
+                         sample_log_prob=(group, "action_log_prob"), value=(group, "state_value"))
+    loss_module.make_value_estimator(ValueEstimators.MAGAE, gamma=0.99, lmbda=0.95)
+    optim = torch.optim.Adam(loss_module.parameters(), 3e-4)
+    rates = []
+    start = time.perf_counter()
+    for data in collector:
+        with torch.no_grad():
+            loss_module.value_estimator(data, params=loss_module.critic_network_params,
+                                        target_params=loss_module.target_critic_network_params)
+        buffer.empty()
+        buffer.extend(data.reshape(-1))
+        for _ in range(args.epochs):
+            for _ in range(frames_per_batch // args.minibatch):
+                vals = loss_module(buffer.sample())
+                (vals["loss_objective"] + vals["loss_critic"] + vals["loss_entropy"]).backward()
+                torch.nn.utils.clip_grad_norm_(loss_module.parameters(), 1.0)
+                optim.step()
+                optim.zero_grad()
+        collector.update_policy_weights_()
+        now = time.perf_counter()
+        rates.append(data.numel() / (now - start))
+        start = now
+    collector.shutdown()
+    rates = rates[1:]
+    return len(rates) / sum(1.0 / r for r in rates)
+
+
+def main() -> None:
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        defaults = compose("config")  # the default batch settings of pursuit-train
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-envs", type=int, default=defaults.train.num_envs)
+    parser.add_argument("--rollout-steps", type=int, default=defaults.train.rollout_steps)
+    parser.add_argument("--epochs", type=int, default=defaults.train.num_epochs)
+    parser.add_argument("--minibatch", type=int, default=defaults.train.minibatch_size)
+    parser.add_argument("--cells", type=int, default=defaults.model.actor_cells[0], help="hidden width")
+    parser.add_argument("--iterations", type=int, default=3, help="timed iterations after one warm-up")
+    parser.add_argument("--map", default="stage5")
+    parser.add_argument("--baseline", default="ours_lite")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=defaults.train.threads)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"settings: {args.num_envs} sub-envs x {args.rollout_steps} steps = "
+          f"{args.num_envs * args.rollout_steps} frames/batch, {args.epochs} epochs, "
+          f"minibatch {args.minibatch}, "
+          f"{args.cells}x2 MLPs, device {args.device}, {args.threads} thread(s)", flush=True)
+    ref = reference(args)
+    print(f"torchrl MAPPO recipe, VMAS simple_tag (4 adversaries): {ref:10.0f} frames/s", flush=True)
+    torch.set_num_threads(args.threads)
+    mine = ours(args)
+    print(f"pursuit-train ({args.baseline}, map {args.map}):         {mine:10.0f} frames/s")
+    rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    print(f"ratio ours / reference: {mine / ref:.2f}  (target >= 1.0)")
+    print(f"peak resident memory of this process: {rss_gib:.2f} GiB  (target <= 4 GiB)")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""The training curriculum of SPEC §7: stages 1→5, promotion on recent success or a frame budget,
+and the visibility-gate threshold of each stage.
+
+The stage table is :data:`pursuit.env.config.STAGES`; this module only decides *when* to move on.
+Its whole state is plain Python values, so it goes into a checkpoint as is.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import torch
+
+from pursuit.env.config import STAGES
+
+
+class Curriculum:
+    """Tracks the current stage and decides promotions.
+
+    A stage is left when the success rate over the last ``window`` finished training episodes
+    reaches ``promote_success`` (the window must be full, so a few lucky first episodes never
+    promote), or when the stage has consumed ``stage_frames`` frames (0: no frame budget).
+    Nothing happens at ``final_stage``.
+    """
+
+    def __init__(self, start_stage: int = 1, final_stage: int = 5, promote_success: float = 0.8,
+                 window: int = 200, stage_frames: int = 0):
+        if start_stage not in STAGES or final_stage not in STAGES or start_stage > final_stage:
+            raise ValueError(f"curriculum stages must satisfy 1 <= start <= final <= 5, got "
+                             f"{start_stage}..{final_stage}")
+        self.final_stage = final_stage
+        self.promote_success = promote_success
+        self.window = window
+        self.stage_frames = stage_frames
+        self.stage = start_stage
+        self.frames_in_stage = 0
+        self.recent: deque[bool] = deque(maxlen=window)
+        self.promotions: list[tuple[int, int]] = []  # (total frames at promotion, new stage)
+        self._frames_total = 0
+
+    @classmethod
+    def from_config(cls, cur) -> Curriculum:
+        return cls(cur.start_stage, cur.final_stage, cur.promote_success, cur.window, cur.stage_frames)
+
+    @property
+    def gate_tau(self) -> float | None:
+        """The visibility gate threshold of the current stage (None: no gate)."""
+        return STAGES[self.stage][2]
+
+    @property
+    def success_rate(self) -> float:
+        """Success rate over the recent window (nan before any episode ends)."""
+        return sum(self.recent) / len(self.recent) if self.recent else float("nan")
+
+    def record(self, episode_success: torch.Tensor, frames: int) -> bool:
+        """Add the outcomes of the episodes that ended in a batch and the batch's frame count.
+
+        Returns True when this call promoted to the next stage.
+        """
+        self.recent.extend(bool(s) for s in episode_success.reshape(-1).tolist())
+        self.frames_in_stage += int(frames)
+        self._frames_total += int(frames)
+        if self.stage >= self.final_stage:
+            return False
+        window_full = len(self.recent) == self.window
+        succeeded = window_full and self.success_rate >= self.promote_success
+        out_of_budget = self.stage_frames > 0 and self.frames_in_stage >= self.stage_frames
+        if not (succeeded or out_of_budget):
+            return False
+        self.stage += 1
+        self.frames_in_stage = 0
+        self.recent.clear()
+        self.promotions.append((self._frames_total, self.stage))
+        return True
+
+    def state_dict(self) -> dict:
+        return {
+            "stage": self.stage,
+            "frames_in_stage": self.frames_in_stage,
+            "frames_total": self._frames_total,
+            "recent": list(self.recent),
+            "promotions": [list(p) for p in self.promotions],
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.stage = int(state["stage"])
+        self.frames_in_stage = int(state["frames_in_stage"])
+        self._frames_total = int(state["frames_total"])
+        self.recent = deque((bool(s) for s in state["recent"]), maxlen=self.window)
+        self.promotions = [(int(f), int(s)) for f, s in state["promotions"]]

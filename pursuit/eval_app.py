@@ -1,0 +1,241 @@
+"""The `pursuit-eval` Hydra app: turns conf/eval.yaml into a `PolicySource`, a suite and a tracker.
+
+Kept apart from `pursuit.evaluate` (the batched evaluation itself, usable from Python without Hydra).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from pursuit.eval_config import SUITES, EvalConfigError, register_configs
+from pursuit.evaluate import PolicySource, evaluate_suite
+from pursuit.metrics import EPISODE_COLUMNS
+
+CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+SCRIPTED = ("apf_pn", "random")
+
+
+class RandomPolicy:
+    """Uniform actions in [-1, 1] from its own generator: the floor any policy should beat."""
+
+    def __init__(self, action_shape, seed: int = 0, device="cpu"):
+        self.action_shape = tuple(action_shape)
+        self.generator = torch.Generator(device=device).manual_seed(seed)
+        self.device = device
+
+    def __call__(self, td):
+        action = torch.rand(self.action_shape, generator=self.generator, device=self.device) * 2 - 1
+        td.set(("agents", "action"), action)
+        return td
+
+
+def scripted_config(name: str, profile: str = "full") -> DictConfig:
+    """A run config (pursuit.config.Config defaults) for a policy that needs no training."""
+    from pursuit.config import Config
+
+    cfg = OmegaConf.structured(Config)
+    cfg.baseline.name = name
+    cfg.baseline.profile = profile
+    return cfg
+
+
+def scripted_source(name: str) -> PolicySource:
+    if name == "apf_pn":
+        from pursuit.baselines.apf_pn import make_apf_pn_policy
+
+        return PolicySource(
+            "apf_pn",
+            "full",
+            scripted_config("apf_pn"),
+            lambda env, env_cfg: make_apf_pn_policy(env_cfg),
+            {"baseline": "apf_pn"},
+        )
+    if name == "random":
+
+        def make(env, env_cfg):
+            return RandomPolicy(env.full_action_spec["agents", "action"].shape, device=env.device)
+
+        return PolicySource("random", "full", scripted_config("random"), make, {"baseline": "random"})
+    raise EvalConfigError(
+        f"baseline={name} is not a scripted policy ({', '.join(SCRIPTED)}); "
+        "evaluate a trained one with checkpoint=PATH"
+    )
+
+
+def checkpoint_source(path: str, device: str = "cpu") -> PolicySource:
+    """A trained policy: the checkpoint's own config rebuilds the actor, its weights are loaded."""
+    from pursuit.builders import config_from_yaml, policy_from_checkpoint
+    from pursuit.checkpoint import LAST, load_checkpoint
+
+    file = Path(path)
+    if file.is_dir():
+        file = next((c for c in (file / "checkpoints" / LAST, file / LAST) if c.is_file()), file)
+    if not file.is_file():
+        raise EvalConfigError(
+            f"checkpoint={path} is not a checkpoint file or a run dir holding checkpoints/{LAST}; "
+            "pass an existing one"
+        )
+    payload = load_checkpoint(file)
+    cfg = config_from_yaml(payload["config"])
+    blocks = cfg.baseline.blocks
+    profile = list(blocks) if blocks else str(cfg.baseline.profile)
+
+    def make(env, env_cfg):
+        policy, _ = policy_from_checkpoint(file, env=env, device=device)
+        return policy
+
+    meta = {
+        "checkpoint": str(file.resolve()),
+        "frames": payload.get("frames"),
+        "iteration": payload.get("iteration"),
+        "train_seed": cfg.get("seed"),
+        "baseline": str(cfg.baseline.name),
+    }
+    return PolicySource(str(cfg.baseline.name), profile, cfg, make, meta)
+
+
+class Tracker:
+    """The run's experiment tracker (torchrl logger): per-setting scalars and the episode table."""
+
+    def __init__(self, cfg, run_dir: Path, name: str, config: dict, group: str | None = None):
+        from torchrl.record.loggers import get_logger
+
+        self.backend = cfg.backend
+        self.logger = None
+        if cfg.backend == "none":
+            return
+        kwargs = {}
+        if cfg.backend == "wandb":
+            kwargs["wandb_kwargs"] = {
+                "offline": bool(cfg.offline),
+                "project": cfg.project,
+                "job_type": cfg.job_type,
+                "group": group,  # the training runs of a baseline are grouped under its name too
+                "config": config,
+                "log_env_packages": False,
+            }
+        self.logger = get_logger(
+            cfg.backend, logger_name=str(run_dir / "tracker"), experiment_name=name, **kwargs
+        )
+
+    def log_setting(self, setting: str, summary: dict, table) -> None:
+        if self.logger is None:
+            return
+        for metric, values in summary["metrics"].items():
+            for stat in ("mean", "std", "ci_low", "ci_high"):
+                if values[stat] is not None:
+                    self.logger.log_scalar(f"{setting}/{metric}_{stat}", values[stat], step=0)
+        if self.backend == "wandb":
+            import wandb
+
+            rows = [[table[c][i].item() for c in EPISODE_COLUMNS] for i in range(len(table["seed"]))]
+            self.logger.experiment.log(
+                {f"{setting}/episodes": wandb.Table(columns=list(EPISODE_COLUMNS), data=rows)}
+            )
+
+    def close(self) -> None:
+        if self.backend == "wandb" and self.logger is not None:
+            self.logger.experiment.finish()
+
+
+def _source(cfg) -> PolicySource:
+    baseline = cfg.baseline.name
+    if cfg.checkpoint and baseline:
+        raise EvalConfigError("give checkpoint=PATH or baseline=NAME, not both")
+    if cfg.checkpoint:
+        return checkpoint_source(cfg.checkpoint, cfg.device)
+    if baseline:
+        return scripted_source(str(baseline))
+    raise EvalConfigError("nothing to evaluate: give checkpoint=PATH or baseline=apf_pn")
+
+
+def run(cfg, run_dir: Path) -> dict:
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    source = _source(cfg)
+    if cfg.method:
+        source.method = str(cfg.method)
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    tracker = Tracker(
+        cfg.tracker, run_dir, f"eval-{source.method}-{cfg.suite.name}", plain, group=source.method
+    )
+    try:
+        return evaluate_suite(
+            source, cfg.suite, run_dir, episodes=cfg.episodes, seeds=cfg.seeds,
+            env_overrides=OmegaConf.to_container(cfg.env), deterministic=cfg.deterministic,
+            device=cfg.device, seed_offset=cfg.seed_offset, tracker=tracker,
+            stats={"n_boot": cfg.stats.n_boot, "confidence": cfg.stats.confidence, "ci": cfg.stats.ci,
+                   "ddof": cfg.stats.std_ddof, "rng_seed": cfg.stats.rng_seed},
+        )  # fmt: skip
+    finally:
+        tracker.close()
+
+
+def _precheck(argv: list[str]) -> None:
+    """Errors Hydra would report as a multi-line trace, caught here as one line."""
+    for arg in argv:
+        if arg.startswith("baseline="):
+            for name in arg.split("=", 1)[1].split(","):
+                scripted_source(name)  # raises for a trained baseline
+        if arg.startswith("suite="):
+            names = arg.split("=", 1)[1].split(",")
+            known = sorted(p.stem for p in (CONF_DIR / "suite").glob("*.yaml")) or list(SUITES)
+            for name in names:
+                if name not in known:
+                    raise EvalConfigError(f"unknown suite {name!r}; use one of {', '.join(known)}")
+
+
+def _one_line(err: BaseException) -> str:
+    """The message (and an omegaconf cause Hydra wraps) on one line."""
+    text = str(err)
+    if err.__cause__ is not None and str(err.__cause__) not in text:
+        text = f"{text}: {err.__cause__}"
+    return re.sub(r"\s+", " ", text).strip()
+
+
+def run_app(argv: list[str]) -> int:
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        _precheck(argv)
+    except EvalConfigError as err:
+        print(f"pursuit-eval: {err}", file=sys.stderr)
+        return 2
+    register_configs()
+
+    @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="eval")
+    def app(cfg: DictConfig) -> None:
+        try:  # caught here, or Hydra logs a second "Error executing job" line
+            run(cfg, Path(HydraConfig.get().runtime.output_dir))
+        except ValueError as err:
+            print(f"pursuit-eval: {_one_line(err)}", file=sys.stderr)
+            sys.exit(2)
+
+    # Hydra prints its own errors over several lines and exits 1; with full errors it re-raises them,
+    # and every bad input becomes one line with exit code 2.
+    old_argv, old_full = sys.argv, os.environ.get("HYDRA_FULL_ERROR")
+    sys.argv = [old_argv[0] if old_argv else "pursuit-eval", *argv]
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        app()
+    except (HydraException, OmegaConfBaseException, ValueError) as err:
+        print(f"pursuit-eval: {_one_line(err)}", file=sys.stderr)
+        return 2
+    except SystemExit as exit_:
+        return int(exit_.code or 0)
+    finally:
+        sys.argv = old_argv
+        if old_full is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = old_full
+    return 0

@@ -1,0 +1,142 @@
+"""Checkpoints: atomic writes, weights-only loads, resume resolution, RNG capture; the curriculum."""
+
+import os
+import random
+
+import numpy as np
+import pytest
+import torch
+
+from pursuit import checkpoint as ck
+from pursuit.curriculum import Curriculum
+
+
+def payload(value: float, baseline="ours_lite", seed=0):
+    return {"weights": torch.full((3,), value), "baseline": baseline, "seed": seed, "compat": {"obs_dim": 50}}
+
+
+def test_round_trip_and_pruning(tmp_path):
+    for it in range(1, 6):
+        ck.save_checkpoint(payload(it), tmp_path, it, keep=2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["iter_0000004.pt", "iter_0000005.pt", "last.pt"]
+    loaded = ck.load_checkpoint(tmp_path / "last.pt")
+    assert torch.equal(loaded["weights"], torch.full((3,), 5.0)) and loaded["format"] == ck.FORMAT_VERSION
+
+
+def test_crash_during_write_keeps_previous_checkpoint(tmp_path, monkeypatch):
+    ck.save_checkpoint(payload(1.0), tmp_path, 1, periodic=False)
+    real_save = torch.save
+
+    def crash_midway(obj, f, *args, **kwargs):
+        real_save(obj, f, *args, **kwargs)
+        with open(f, "r+b") as fh:  # leave a truncated file behind, then die
+            fh.truncate(10)
+        raise KeyboardInterrupt("killed during the write")
+
+    monkeypatch.setattr(torch, "save", crash_midway)
+    with pytest.raises(KeyboardInterrupt):
+        ck.save_checkpoint(payload(2.0), tmp_path, 2, periodic=False)
+    monkeypatch.setattr(torch, "save", real_save)
+    assert [p.name for p in tmp_path.iterdir()] == ["last.pt"]  # no temp file left either
+    assert torch.equal(ck.load_checkpoint(tmp_path / "last.pt")["weights"], torch.full((3,), 1.0))
+
+
+def test_bad_files_give_one_line(tmp_path):
+    with pytest.raises(ck.CheckpointError, match="does not exist") as info:
+        ck.load_checkpoint(tmp_path / "nope.pt")
+    assert "\n" not in str(info.value)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(ck.CheckpointError, match="unreadable"):
+        ck.load_checkpoint(garbage)
+
+
+class Evil:
+    def __reduce__(self):
+        return (os.system, ("echo pwned",))
+
+
+def test_weights_only_refuses_pickled_code(tmp_path):
+    path = tmp_path / "evil.pt"
+    torch.save({"format": ck.FORMAT_VERSION, "x": Evil()}, path)
+    with pytest.raises(ck.CheckpointError, match="unreadable"):
+        ck.load_checkpoint(path)
+
+
+def test_compatibility_mismatch_names_the_setting():
+    saved = {"compat": {"obs_dim": 83, "n_agents": 4}, "baseline": "full_obs"}
+    ck.check_compatible(saved, {"obs_dim": 83, "n_agents": 4})
+    expected = r"obs_dim is 83 there but 50 here.*baseline=full_obs"
+    with pytest.raises(ck.CheckpointError, match=expected) as info:
+        ck.check_compatible(saved, {"obs_dim": 50, "n_agents": 4}, "x.pt")
+    assert "\n" not in str(info.value)
+
+
+def test_resolve_resume(tmp_path):
+    run_root = tmp_path / "outputs" / "ours_lite_s0"
+    old, new, other, current = (run_root / n for n in ("t1", "t2", "t3", "t4"))
+    ck.save_checkpoint(payload(1.0), old / "checkpoints", 1)
+    ck.save_checkpoint(payload(2.0), new / "checkpoints", 1)
+    ck.save_checkpoint(payload(3.0, baseline="full_obs"), other / "checkpoints", 1)
+    os.utime(old / "checkpoints" / "last.pt", (1, 1))  # older
+    os.utime(other / "checkpoints" / "last.pt")  # newest, but another baseline
+    assert ck.resolve_resume("auto", current, "ours_lite", 0) == new / "checkpoints" / "last.pt"
+    assert ck.resolve_resume("auto", current, "ours_lite", 1) is None  # another seed: fresh start
+    assert ck.resolve_resume(None, current, "ours_lite", 0) is None
+    assert ck.resolve_resume(str(old), current, "ours_lite", 0) == old / "checkpoints" / "last.pt"
+    file = old / "checkpoints" / "iter_0000001.pt"
+    assert ck.resolve_resume(str(file), current, "ours_lite", 0) == file
+    with pytest.raises(ck.CheckpointError, match="does not exist"):
+        ck.resolve_resume(str(tmp_path / "missing.pt"), current, "ours_lite", 0)
+    with pytest.raises(ck.CheckpointError, match="holds no"):
+        ck.resolve_resume(str(tmp_path), current, "ours_lite", 0)
+
+
+def test_rng_state_round_trip_through_a_weights_only_file(tmp_path):
+    gen = torch.Generator().manual_seed(7)
+    torch.manual_seed(1), np.random.seed(1), random.seed(1)
+    ck.save_checkpoint({"rng": ck.rng_state({"env._rng": gen})}, tmp_path, 1, periodic=False)
+    first = (torch.rand(3), np.random.rand(3), random.random(), torch.rand(3, generator=gen))
+    ck.restore_rng_state(ck.load_checkpoint(tmp_path / "last.pt")["rng"], {"env._rng": gen})
+    again = (torch.rand(3), np.random.rand(3), random.random(), torch.rand(3, generator=gen))
+    assert torch.equal(first[0], again[0]) and np.array_equal(first[1], again[1])
+    assert first[2] == again[2] and torch.equal(first[3], again[3])
+
+
+# ----- curriculum -------------------------------------------------------------------------
+
+
+def test_gate_tau_per_stage_is_spec_table():
+    cur = Curriculum(1, 5)
+    taus = {}
+    for stage in range(1, 6):
+        cur.stage = stage
+        taus[stage] = cur.gate_tau
+    assert taus == {1: None, 2: None, 3: 0.45, 4: 0.60, 5: 0.70}
+
+
+def test_promotion_needs_a_full_window_of_recent_success():
+    cur = Curriculum(1, 3, promote_success=0.75, window=4, stage_frames=0)
+    assert not cur.record(torch.tensor([True, True, True]), 10)  # window not full yet
+    assert cur.record(torch.tensor([False]), 10)  # 3/4 = 0.75 over a full window
+    assert cur.stage == 2 and cur.frames_in_stage == 0 and len(cur.recent) == 0
+    assert not cur.record(torch.tensor([True, False, False, True, False, True]), 10)  # last 4: 2/4
+    assert cur.stage == 2 and cur.success_rate == 0.5
+
+
+def test_promotion_on_frame_budget_and_never_past_final():
+    cur = Curriculum(2, 3, promote_success=0.9, window=100, stage_frames=1000)
+    assert not cur.record(torch.zeros(0, dtype=torch.bool), 999)
+    assert cur.record(torch.zeros(0, dtype=torch.bool), 1)
+    assert cur.stage == 3 and cur.promotions == [(1000, 3)]
+    assert not cur.record(torch.ones(500, dtype=torch.bool), 10_000)
+    assert cur.stage == 3
+
+
+def test_curriculum_state_round_trip():
+    cur = Curriculum(1, 5, window=3, stage_frames=50)
+    cur.record(torch.tensor([True, False]), 60)
+    cur.record(torch.tensor([True]), 5)
+    restored = Curriculum(1, 5, window=3, stage_frames=50)
+    restored.load_state_dict(cur.state_dict())
+    assert restored.state_dict() == cur.state_dict() and restored.stage == 2

@@ -1,0 +1,114 @@
+"""The Hydra config tree: every baseline composes to its SPEC §8 row; bad keys and values fail early."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.config_store import ConfigStore
+from hydra.errors import ConfigCompositionException, MissingConfigException
+
+import pursuit.config as pc
+from pursuit.env.layout import BLOCKS
+
+CONF = str(Path(__file__).resolve().parent.parent / "conf")
+
+# SPEC §8, typed out here as the independent reference: (actor obs dims, guidance, credit, loss, critic).
+SPEC_BASELINES = {
+    "ours_lite": (50, "geodesic", "cgca", "ippo", "decentralised"),
+    "full_obs": (83, "geodesic", "cgca", "ippo", "decentralised"),
+    "euclidean": (50, "euclidean", "cgca", "ippo", "decentralised"),
+    "local_no_gate": (50, "geodesic", "no_gate", "ippo", "decentralised"),
+    "ctde_mappo": (50, "geodesic", "cgca", "mappo", "centralised"),
+}
+
+
+def make(*overrides):
+    with initialize_config_dir(config_dir=CONF, version_base=None):
+        return compose("config", overrides=list(overrides))
+
+
+def obs_dims(cfg) -> int:
+    return sum(BLOCKS[name].size for name in pc.observation_blocks(cfg))
+
+
+@pytest.mark.parametrize("name", sorted(SPEC_BASELINES))
+def test_baseline_matches_spec_row(name):
+    cfg = make(f"baseline={name}")
+    pc.validate(cfg)
+    dims, guidance, credit, loss, critic = SPEC_BASELINES[name]
+    assert cfg.baseline.name == name
+    assert (obs_dims(cfg), cfg.env.guidance, cfg.env.credit) == (dims, guidance, credit)
+    assert (cfg.algorithm.name, cfg.algorithm.critic) == (loss, critic)
+
+
+def test_every_baseline_file_is_known_or_a_config_only_ablation():
+    files = {p.stem for p in (Path(CONF) / "baseline").glob("*.yaml")}
+    assert set(SPEC_BASELINES) <= files
+    for extra in files - set(SPEC_BASELINES) - set(pc.SCRIPTED_BASELINES):
+        cfg = make(f"baseline={extra}")
+        pc.validate(cfg)
+        assert cfg.baseline.name == extra
+
+
+def test_scripted_baseline_is_refused():
+    with pytest.raises(pc.ConfigError, match="baseline=apf_pn is scripted"):
+        pc.validate(make("baseline=apf_pn"))
+
+
+def test_config_only_ablation_drops_the_imu_block():
+    cfg = make("baseline=lite_no_imu")
+    assert "imu" not in pc.observation_blocks(cfg)
+    assert obs_dims(cfg) == 50 - 3
+
+
+def test_command_line_overrides_what_a_baseline_sets():
+    cfg = make("baseline=ctde_mappo", "algorithm=ippo", "env.credit=no_gate")
+    assert cfg.algorithm.name == "ippo" and cfg.env.credit == "no_gate"
+
+
+def test_schemas_are_registered_for_every_group():
+    repo = ConfigStore.instance().repo
+    assert "pursuit_schema.yaml" in repo
+    for group in ("env", "baseline", "algorithm", "model", "train", "logger", "eval"):
+        assert "schema.yaml" in repo[group], group
+
+
+def test_typo_and_wrong_type_fail_at_composition():
+    with pytest.raises(ConfigCompositionException, match="train.lrr"):
+        make("train.lrr=0.1")
+    with pytest.raises(ConfigCompositionException, match="train.lr"):
+        make("train.lr=fast")
+    with pytest.raises(ConfigCompositionException, match="env.stagee"):
+        make("env.stagee=2")
+    with pytest.raises(MissingConfigException, match="baseline/nope"):
+        make("baseline=nope")
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("train.lr=-0.001", "train.lr"),
+        ("train.num_envs=0", "train.num_envs"),
+        ("train.minibatch_size=999999", "train.minibatch_size"),
+        ("algorithm.gamma=1.5", "algorithm.gamma"),
+        ("algorithm.value_norm=magic", "algorithm.value_norm"),
+        ("model.name=transformer", "model.name"),
+        ("baseline.profile=tiny", "baseline.profile"),
+        ("baseline.blocks=[lidar,wings]", "baseline.blocks"),
+        ("train.curriculum.start_stage=4", "train.curriculum.start_stage"),
+        ("logger.backend=mlflow", "logger.backend"),
+    ],
+)
+def test_validate_names_the_bad_key(override, key):
+    cfg = make(override, "train.curriculum.final_stage=3") if "start_stage" in override else make(override)
+    with pytest.raises(pc.ConfigError, match=key.replace(".", r"\.")) as info:
+        pc.validate(cfg)
+    assert "\n" not in str(info.value)
+
+
+def test_defaults_validate_and_schema_defaults_follow_the_env_config():
+    cfg = make()
+    pc.validate(cfg)
+    from pursuit.env.config import EnvConfig
+
+    assert cfg.env.max_steps == EnvConfig().max_steps and cfg.env.map == EnvConfig().map

@@ -1,0 +1,257 @@
+"""PursuitEnv as a TorchRL environment: specs, config, Collector rollouts, resets, seeding, outcomes."""
+
+import functools
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.envs.utils import check_env_specs
+
+from pursuit.env import STAGES, EnvConfig, EnvConfigError, PursuitEnv
+from pursuit.env.state import state_bytes_per_env
+from pursuit.planner import Planner
+from pursuit.sensing import Sensing
+from pursuit.world import load_map
+
+
+@functools.cache
+def _shared(name="tiny"):
+    m = load_map(name)
+    return m, Planner(m), Sensing(m)
+
+
+def make_env(num_envs=4, **overrides):
+    name = overrides.get("map", "tiny")
+    m, planner, sensing = _shared(name)
+    return PursuitEnv(
+        {"map": name, **overrides}, num_envs=num_envs, voxel_map=m, planner=planner, sensing=sensing
+    )
+
+
+def _random_actions(gen, num_envs, n=4):
+    return torch.rand(num_envs, n, 4, generator=gen) * 2 - 1
+
+
+@pytest.mark.parametrize("num_envs", [1, 8])
+def test_check_env_specs_tiny(num_envs):
+    env = make_env(num_envs)
+    check_env_specs(env, seed=0)
+    assert env.batch_size == torch.Size([num_envs])
+    assert env.full_done_spec["done"].shape == (num_envs, 1)
+    assert env.full_action_spec["agents", "action"].shape == (num_envs, 4, 4)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("num_envs", [1, 8])
+def test_check_env_specs_full_map_defaults(num_envs):
+    m, planner, sensing = _shared("stage5")
+    env = PursuitEnv(None, num_envs=num_envs, voxel_map=m, planner=planner, sensing=sensing)
+    assert env.config == EnvConfig() and env.voxel_map.shape == (52, 52, 18)
+    check_env_specs(env, seed=0)
+    # SPEC §10: at most 16 KiB of state per sub-environment on the Stage-5 map.
+    assert state_bytes_per_env(env.state) <= 16 * 1024
+
+
+def test_config_forms_and_one_line_errors():
+    m, planner, sensing = _shared("tiny")
+    kw = dict(voxel_map=m, planner=planner, sensing=sensing)
+    env = PursuitEnv(OmegaConf.create({"map": "tiny", "stage": 2}), **kw)
+    assert env.config.stage == 2 and env.game.evader_speed == STAGES[2][0]
+    env = PursuitEnv(EnvConfig(map="tiny", evader_speed=7.5), **kw)
+    assert env.game.evader_speed == 7.5
+    with pytest.raises(EnvConfigError, match="evadr_speed") as err:
+        PursuitEnv({"map": "tiny", "evadr_speed": 3.0}, **kw)
+    assert "\n" not in str(err.value)
+    with pytest.raises(EnvConfigError, match="evader_policy"):
+        PursuitEnv({"map": "tiny", "evader_policy": "teleport"}, **kw)
+    with pytest.raises(EnvConfigError, match="reward"):
+        PursuitEnv({"map": "tiny", "reward": {"lambda_cpa": 1.0}}, **kw)
+
+
+def test_collector_random_policy_with_partial_resets():
+    num_envs = 8
+    env = make_env(num_envs)
+    env.set_seed(1)
+    collector = Collector(env, None, frames_per_batch=num_envs * 40, total_frames=num_envs * 80)
+    batches = list(collector)
+    collector.shutdown()
+    data = torch.cat(batches, dim=-1)  # [E, T]
+    done = data["next", "done"].squeeze(-1)
+    partial = done.any(0) & ~done.all(0)
+    assert partial.any(), "random play on the tiny map should end some episodes but not all at once"
+    # Right after an env's episode ends, that env (only) starts a new one: its step counter is 1.
+    steps = data["next", "info", "episode_steps"].squeeze(-1)
+    e, t = torch.nonzero(done[:, :-1], as_tuple=True)
+    assert (steps[e, t + 1] == 1).all()
+    others = ~done[:, :-1]
+    assert (steps[:, 1:][others] == steps[:, :-1][others] + 1).all()
+    # Every ended episode has exactly one outcome; an open one has none.
+    info = data["next", "info"]
+    outcome = torch.stack([info[k].squeeze(-1) for k in ("success", "collision", "timeout")]).sum(0)
+    assert (outcome == done.long()).all()
+    assert (data["next", "agents", "reward"].isfinite()).all()
+
+
+def test_partial_reset_keeps_other_envs_bit_for_bit():
+    env = make_env(6)
+    env.set_seed(3)
+    td = env.reset()
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        td["agents", "action"] = _random_actions(gen, 6) * 0.3
+        td = env.step_mdp(env.step(td))
+    before = env.state.clone()
+    mask = torch.tensor([True, False, False, True, False, False])
+    out = env.reset(td.set("_reset", mask.unsqueeze(-1)))
+    after = env.state
+    for name, value in before.to_dict().items():
+        assert torch.equal(value[~mask], getattr(after, name)[~mask]), name
+    assert (after.step[mask] == 0).all() and (after.step[~mask] == 5).all()
+    assert torch.equal(out["agents", "observation"][~mask], td["agents", "observation"][~mask])
+
+
+def test_set_seed_reproduces_rollouts_bit_for_bit():
+    def rollout(seed):
+        env = make_env(4)
+        env.set_seed(seed)
+        gen = torch.Generator().manual_seed(7)
+        td = env.reset()
+        out = []
+        for _ in range(25):
+            td["agents", "action"] = _random_actions(gen, 4)
+            step, td = env.step_and_maybe_reset(td)
+            out.append(step)
+        return torch.stack(out)
+
+    a, b, c = rollout(5), rollout(5), rollout(6)
+    assert (a == b).all()
+    assert not torch.equal(a["next", "state"], c["next", "state"])
+
+
+def test_set_stage_changes_speed_radius_and_tau():
+    env = make_env(2)
+    for stage, (speed, radius, tau) in STAGES.items():
+        env.set_stage(stage)
+        assert (env.game.evader_speed, env.game.capture_radius, env.gate_tau) == (speed, radius, tau)
+    with pytest.raises(EnvConfigError):
+        env.set_stage(9)
+
+
+def test_timeout_is_truncation_not_termination():
+    env = make_env(4, max_steps=5, evader_speed=0.0)
+    env.set_seed(0)
+    td = env.reset()
+    for _ in range(5):
+        td["agents", "action"] = torch.zeros(4, 4, 4)
+        out = env.step(td)
+        td = env.step_mdp(out)
+    nxt = out["next"]
+    open_ = ~nxt["terminated"]
+    assert nxt["truncated"][open_].all() and nxt["done"].all()
+    assert (nxt["info", "timeout"] == open_).all()
+    assert not (nxt["info", "timeout"] & nxt["terminated"]).any()
+
+
+def _put_pursuer_in_wall(env, e=0, i=0):
+    occ = env.voxel_map.occupancy.nonzero()
+    centre = (occ[0].float() + 0.5) * env.voxel_map.voxel_size
+    pos = env.state.pos.clone()
+    pos[e, i] = centre
+    env.state.pos = pos
+
+
+@pytest.mark.parametrize("crash_terminates", [True, False])
+def test_crash_outcome_and_frozen_wreck(crash_terminates):
+    env = make_env(2, crash_terminates=crash_terminates, evader_speed=0.0)
+    env.set_seed(0)
+    td = env.reset()
+    _put_pursuer_in_wall(env)
+    td["agents", "action"] = torch.zeros(2, 4, 4)
+    nxt = env.step(td)["next"]
+    info = nxt["agents", "info"]
+    assert info["crash"][0, 0] and info["obstacle_hit"][0, 0] and not info["crash"][1].any()
+    assert nxt["agents", "info", "r_col"][0, 0] == -env.config.reward.lambda_col
+    assert not info["alive"][0, 0]
+    assert nxt["terminated"][0] == crash_terminates and not nxt["terminated"][1]
+    assert nxt["info", "collision"][0] == crash_terminates
+    if not crash_terminates:
+        wreck = env.state.pos[0, 0].clone()
+        td = env.step_mdp(env.step(td))
+        td["agents", "action"] = torch.ones(2, 4, 4)
+        nxt = env.step(td)["next"]
+        assert torch.equal(env.state.pos[0, 0], wreck)  # frozen, not alive
+        assert nxt["agents", "reward"][0, 0] == 0 and not nxt["agents", "info", "alive"][0, 0]
+
+
+@pytest.mark.parametrize("policy", ["repulsive", "geodesic", "random"])
+def test_evader_policies_stay_in_free_space(policy):
+    env = make_env(4, evader_policy=policy)
+    env.set_seed(2)
+    gen = torch.Generator().manual_seed(2)
+    td = env.reset()
+    start = env.state.evader_pos.clone()
+    moved = torch.zeros(4)
+    for _ in range(30):
+        td["agents", "action"] = _random_actions(gen, 4) * 0.2
+        _, td = env.step_and_maybe_reset(td)
+        assert not env.voxel_map.is_occupied(env.state.evader_pos).any()
+        moved = torch.maximum(moved, (env.state.evader_pos - start).norm(dim=-1))
+    assert (moved > 1.0).any(), f"the {policy} evader should move"
+
+
+def test_render_state_and_explored_ratio():
+    env = make_env(3)
+    env.set_seed(0)
+    td = env.reset()
+    ratios = [env.explored_ratio()]
+    for _ in range(10):
+        td["agents", "action"] = torch.ones(3, 4, 4) * 0.5
+        out = env.step(td)
+        td = env.step_mdp(out)
+        if out["next", "done"].any():
+            break
+        ratios.append(env.explored_ratio())
+        assert torch.equal(ratios[-1], out["next", "info", "explored_ratio"].squeeze(-1))
+    r = torch.stack(ratios)
+    assert ((r >= 0) & (r <= 1)).all() and (r[1:] >= r[:-1]).all()
+    view = env.render_state()
+    assert view["pursuer_pos"].shape == (3, 4, 3) and view["evader_pos"].shape == (3, 3)
+    assert all(v.device.type == "cpu" for v in view.values())
+    assert {"pursuer_yaw", "alive", "goal", "visible", "capture", "crash", "shield"} <= set(view)
+
+
+def test_reward_terms_sum_to_reward_and_team_reward():
+    env = make_env(4)
+    env.set_seed(4)
+    gen = torch.Generator().manual_seed(4)
+    td = env.reset()
+    for _ in range(10):
+        td["agents", "action"] = _random_actions(gen, 4)
+        step, td = env.step_and_maybe_reset(td)
+        info = step["next", "agents", "info"]
+        total = sum(info[f"r_{k}"] for k in ("dir", "cap", "qual", "col", "imp", "lazy"))
+        assert torch.allclose(total, step["next", "agents", "reward"], atol=1e-6)
+
+
+def test_reset_without_mask_and_with_tensordict_only_reset_key():
+    env = make_env(3)
+    env.reset()
+    out = env.reset(TensorDict({"_reset": torch.tensor([[True], [False], [False]])}, batch_size=[3]))
+    assert out["agents", "observation"].shape == (3, 4, 83) and not out["done"].any()
+
+
+def test_docs_hold_the_generated_tables():
+    from pathlib import Path
+
+    from pursuit.env.layout import markdown_table
+    from pursuit.env.reward import weights_table
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "environment.md").read_text()
+    assert markdown_table() in doc, (
+        "docs/environment.md: regenerate the layout table from layout.markdown_table()"
+    )
+    assert weights_table() in doc, (
+        "docs/environment.md: regenerate the weights table from reward.weights_table()"
+    )

@@ -1,0 +1,142 @@
+"""pursuit-report on a synthetic Hydra multirun: 2 baselines x 2 training seeds, three suites."""
+
+import json
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from pursuit import metrics
+from pursuit.report import PAPER_MAIN, main, marl_eval_json, plot_sweep, write_report
+
+SUITES = {
+    "main": ("none", [None]),
+    "speed": ("evader_speed", [7.0, 10.0]),
+    "zeroshot": ("map", ["canyon_0.08", "canyon_0.24"]),
+}
+EPISODES, EVAL_SEEDS = 4, [0, 1]
+
+
+def success_count(method, train_seed, k):
+    """Successes out of EPISODES in setting k of a run: apf_pn always 1, ours_lite 4 - k - train_seed."""
+    return 1 if method == "apf_pn" else 4 - k - train_seed
+
+
+def write_run(job_dir, method, train_seed, suite):
+    parameter, values = SUITES[suite]
+    names = ["nominal" if v is None else f"{parameter}={v}" for v in values]
+    meta = {
+        "method": method,
+        "suite": suite,
+        "parameter": parameter,
+        "settings": names,
+        "episodes": EPISODES,
+        "seeds": EVAL_SEEDS,
+        "source": {"frames": 1000 * (train_seed + 1)},
+    }
+    job_dir.mkdir(parents=True)
+    (job_dir / "eval_meta.json").write_text(json.dumps(meta))
+    for k, (name, value) in enumerate(zip(names, values)):
+        rows = []
+        for seed in EVAL_SEEDS:
+            success = np.arange(EPISODES) < success_count(method, train_seed, k)
+            rows.append(metrics.make_table({
+                "method": [method] * EPISODES, "suite": [suite] * EPISODES, "setting": [name] * EPISODES,
+                "value": ["" if value is None else str(value)] * EPISODES, "seed": [seed] * EPISODES,
+                "episode": np.arange(EPISODES), "outcome": np.where(success, "success", "collision"),
+                "success": success, "clean_success": success, "collision": ~success,
+                "timeout": np.zeros(EPISODES, bool), "steps": np.full(EPISODES, 100 + 10 * k),
+                "return": np.ones(EPISODES), "time_to_capture": np.where(success, 10.0, np.nan),
+            }))  # fmt: skip
+        metrics.write_csv(metrics.concat_tables(rows), job_dir / "settings" / name / "episodes.csv")
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("multirun")
+    job = 0
+    for suite in SUITES:
+        for method in ("apf_pn", "ours_lite"):
+            for train_seed in (0, 1):
+                write_run(root / "2026-01-01_00-00-00" / str(job), method, train_seed, suite)
+                job += 1
+    # An unfinished run (no settings written) is ignored, not an error.
+    (root / "2026-01-01_00-00-00" / "99").mkdir()
+    (root / "2026-01-01_00-00-00" / "99" / "eval_meta.json").write_text(
+        json.dumps({"method": "x", "suite": "main", "settings": ["nominal"]})
+    )
+    out = root / "report"
+    return write_report([root], out, n_boot=200), out
+
+
+def test_each_sweep_plot_exists_with_one_series_per_method(report):
+    rep, out = report
+    assert set(rep.plots) == {"speed", "zeroshot"}
+    for suite, path in rep.plots.items():
+        image = imread(path)
+        assert image.ndim == 3 and image.shape[0] > 100
+        for metric in ("success", "collision"):
+            assert set(rep.series[suite][metric]) == {"APF+PN", "OURS-LITE"}
+    speed = rep.series["speed"]["success"]
+    assert speed["APF+PN"]["x"] == [7.0, 10.0] and speed["APF+PN"]["mean"] == [0.25, 0.25]
+    # ours_lite: runs of train seed 0 and 1 give 4/4 and 3/4 at k=0, then 3/4 and 2/4: mean over runs.
+    assert speed["OURS-LITE"]["mean"] == [pytest.approx(0.875), pytest.approx(0.625)]
+    assert rep.series["speed"]["collision"]["OURS-LITE"]["mean"] == [
+        pytest.approx(0.125),
+        pytest.approx(0.375),
+    ]
+    assert rep.series["zeroshot"]["success"]["OURS-LITE"]["x"] == [0.08, 0.24]
+
+
+def test_plot_lines_carry_the_method_labels_and_data(report):
+    rep, _ = report
+    fig = plot_sweep("speed", rep.series["speed"], "evader speed (m/s)")
+    labels = [line.get_label() for line in fig.axes[0].lines]
+    assert labels == ["OURS-LITE", "APF+PN", "OURS-LITE (paper)"]  # the paper's method order
+    np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), [0.875, 0.625])
+    np.testing.assert_allclose(fig.axes[0].lines[2].get_xdata(), [7.0, 10.0])
+    assert [line.get_label() for line in fig.axes[1].lines] == ["OURS-LITE", "APF+PN"]
+
+
+def test_markdown_has_main_table_with_paper_numbers_and_zeroshot_by_density(report):
+    rep, out = report
+    text = rep.markdown.read_text()
+    assert "| OURS-LITE | ours | 0.875 ± 0.125 |" in text  # runs at 4/4 and 3/4: std over 2 runs 0.125
+    paper = PAPER_MAIN["APF+PN"]["success"]
+    assert f"| APF+PN | paper | {paper[0]:.3f} ± {paper[1]:.3f} |" in text
+    assert "![speed](speed.png)" in text and "![zeroshot](zeroshot.png)" in text
+    assert "| 0.08 | OURS-LITE |" in text and "| 0.24 | APF+PN |" in text
+    assert text.index("| 0.08 |") < text.index("| 0.24 |")
+    assert json.loads((out / "summary.json").read_text())["main"]["apf_pn"]["nominal"]["unit"] == "unit"
+
+
+def test_marl_eval_json_follows_the_format(report):
+    rep, _ = report
+    data = json.loads(rep.marl_eval.read_text())
+    assert list(data) == ["pursuit"]
+    tasks = data["pursuit"]
+    assert set(tasks) == {
+        "main-nominal",
+        "speed-evader_speed=7.0",
+        "speed-evader_speed=10.0",
+        "zeroshot-map=canyon_0.08",
+        "zeroshot-map=canyon_0.24",
+    }
+    for task in tasks.values():
+        assert set(task) == {"APF+PN", "OURS-LITE"}
+        for algo in task.values():
+            assert len(algo) == 2  # one entry per run, equal for every algorithm (marl-eval requires it)
+            for run in algo.values():
+                assert isinstance(run["step_0"]["step_count"], int)
+                assert len(run["step_0"]["success"]) == EPISODES * len(EVAL_SEEDS)
+                assert run["absolute_metrics"]["collision"] == run["step_0"]["collision"]
+    assert marl_eval_json({}) == {"pursuit": {}}
+
+
+def test_cli_writes_report_and_refuses_empty_dirs(report, tmp_path, capsys):
+    _, out = report
+    assert main([str(out.parent), "--out", str(tmp_path / "r"), "--n-boot", "50"]) == 0
+    assert (tmp_path / "r" / "report.md").is_file()
+    (tmp_path / "empty").mkdir()
+    assert main([str(tmp_path / "empty")]) == 2
+    assert "no finished evaluation" in capsys.readouterr().err

@@ -1,0 +1,149 @@
+"""`pursuit-train` end to end on the tiny map: every baseline through the real CLI, resume, bad input."""
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from pursuit.checkpoint import CheckpointError, load_checkpoint
+from pursuit.train import CONF_DIR, main, train
+
+BASELINES = {"ours_lite": 50, "full_obs": 83, "euclidean": 50, "local_no_gate": 50, "ctde_mappo": 50}
+CLI = Path(sys.executable).parent / "pursuit-train"
+TINY = ["+experiment=tiny"]
+
+
+def cli_env():
+    return {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
+
+
+def make_cfg(*overrides):
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        return compose("config", overrides=[*TINY, *overrides])
+
+
+def run_main(monkeypatch, *args) -> int:
+    """The console script's `main` in this process (saves the interpreter start-up); returns its exit code."""
+    monkeypatch.setattr(sys, "argv", ["pursuit-train", *args])
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
+    try:
+        main()
+    except SystemExit as exc:
+        return int(exc.code)
+    return 0
+
+
+def scalars(job: Path, name: str) -> list[float]:
+    path = next(job.glob(f"csv/*/scalars/{name}.csv"))
+    return [float(line.split(",")[1]) for line in path.read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    """One Hydra multirun over every baseline: one interpreter start-up for all of them."""
+    sweep_dir = tmp_path_factory.mktemp("sweep")
+    proc = subprocess.run(
+        [str(CLI), "-m", *TINY, f"baseline={','.join(BASELINES)}", f"hydra.sweep.dir={sweep_dir}"],
+        env=cli_env(), capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return sweep_dir
+
+
+@pytest.mark.parametrize("baseline", sorted(BASELINES))
+def test_every_baseline_trains_through_the_cli(sweep, baseline):
+    job = sweep / f"{baseline}_s0"  # one output dir per job, named by baseline and seed
+    payload = load_checkpoint(job / "checkpoints" / "last.pt")
+    assert payload["baseline"] == baseline and payload["iteration"] == 2
+    assert payload["compat"]["obs_dim"] == BASELINES[baseline]
+    assert payload["compat"]["critic"] == ("centralised" if baseline == "ctde_mappo" else "decentralised")
+    for name in ("train/loss_objective", "train/loss_critic", "train/grad_norm", "train/entropy"):
+        values = scalars(job, name)
+        assert len(values) == 2 and all(math.isfinite(v) for v in values), name
+    assert scalars(job, "curriculum/stage")[0] == 1
+    hparams = next(job.glob("csv/*/texts/hparams*")).read_text()
+    assert f"baseline.name: {baseline}" in hparams and "logger.job_type: train" in hparams
+
+
+def test_unknown_baseline_is_one_line(tmp_path):
+    proc = subprocess.run([str(CLI), "baseline=nope", f"hydra.run.dir={tmp_path}"], env=cli_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "baseline/nope" in lines[0] and "ours_lite" in lines[0], proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["train.lr=-0.001"], "train.lr=-0.001 must be > 0"),
+        (["train.lrr=0.1"], "train.lrr"),
+        (["train.resume=/no/such/checkpoint.pt"], "does not exist"),
+    ],
+)
+def test_bad_input_is_one_line(monkeypatch, capsys, tmp_path, args, expected):
+    assert run_main(monkeypatch, *TINY, *args, f"hydra.run.dir={tmp_path}") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expected in err[0], err
+
+
+def test_mismatched_checkpoint_is_one_line(monkeypatch, capsys, sweep, tmp_path):
+    full_obs = sweep / "full_obs_s0" / "checkpoints" / "last.pt"  # 83-D weights
+    code = run_main(monkeypatch, *TINY, "baseline=ours_lite", f"train.resume={full_obs}",
+                    f"hydra.run.dir={tmp_path}")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert "obs_dim is 83 there but 50 here" in err[0] and "baseline=full_obs" in err[0]
+
+
+def test_resumed_run_equals_unbroken_run(tmp_path):
+    cfg = make_cfg("train.total_frames=512", "train.checkpoint_every=2", "train.lr_schedule=linear")
+    train(cfg, tmp_path / "unbroken")
+    killed_after_2 = tmp_path / "unbroken" / "checkpoints" / "iter_0000002.pt"
+    resumed_cfg = make_cfg("train.total_frames=512", "train.checkpoint_every=2", "train.lr_schedule=linear",
+                           f"train.resume={killed_after_2}")
+    train(resumed_cfg, tmp_path / "resumed")
+    a = load_checkpoint(tmp_path / "unbroken" / "checkpoints" / "last.pt")
+    b = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
+    assert a["iteration"] == b["iteration"] == 4
+    for part in ("loss", "policy"):
+        for key, value in a[part].items():
+            assert torch.equal(value, b[part][key]), (part, key)
+    assert a["curriculum"] == b["curriculum"]
+    assert a["metrics"]["train/loss_objective"] == b["metrics"]["train/loss_objective"]
+    # and training did change the weights, so the equality above is not vacuous
+    first = load_checkpoint(tmp_path / "unbroken" / "checkpoints" / "iter_0000002.pt")
+    assert any(not torch.equal(v, first["policy"][k]) for k, v in a["policy"].items())
+
+
+def test_gru_actor_trains_and_reloads(tmp_path):
+    from pursuit.builders import policy_from_checkpoint
+
+    train(make_cfg("model=gru", "model.gru_hidden=16", "train.minibatch_size=32"), tmp_path)
+    payload = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert payload["compat"]["model"] == "gru" and math.isfinite(payload["metrics"]["train/loss_objective"])
+    policy, cfg = policy_from_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert cfg.model.name == "gru"
+    with pytest.raises(CheckpointError):
+        from pursuit.builders import make_env
+
+        policy_from_checkpoint(tmp_path / "checkpoints" / "last.pt",
+                               env=make_env(make_cfg("baseline=full_obs"), 1, training=False))
+
+
+def test_wandb_offline_run_is_grouped_and_named(monkeypatch, tmp_path):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    code = run_main(monkeypatch, *TINY, "logger=wandb", "seed=3", "train.total_frames=128",
+                    f"hydra.run.dir={tmp_path}")
+    assert code == 0
+    runs = list((tmp_path / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1
+    record = next(runs[0].glob("run-*.wandb")).read_bytes()  # offline: config and metrics live here
+    # the run name, its group, the job type, and a deep key of the full resolved config
+    expected = [b"ours_lite_s3", b'"group":"ours_lite"', b'"job_type":"train"', b"time_limit_min"]
+    assert [e for e in expected if e not in record] == [], (len(record), record[:400])

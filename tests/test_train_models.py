@@ -1,0 +1,94 @@
+"""Actor / critic builders: shapes, bounds, shared parameters, and the GRU's recurrent replay."""
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.data import Bounded, Composite
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import set_recurrent_mode
+
+from pursuit.config import ModelConfig
+from pursuit.models import HIDDEN, make_actor, make_critic
+
+N_AGENTS, OBS_DIM, STATE_DIM = 4, 50, 338
+
+
+def action_spec():
+    return Composite(agents=Composite(action=Bounded(-1.0, 1.0, shape=(N_AGENTS, 4)), shape=(N_AGENTS,)))
+
+
+def model_cfg(**kw):
+    small = {"actor_cells": [32], "critic_cells": [32]}
+    return OmegaConf.merge(OmegaConf.structured(ModelConfig), {**small, **kw})
+
+
+def obs_td(*batch):
+    observation = torch.randn(*batch, N_AGENTS, OBS_DIM)
+    agents = TensorDict({"observation": observation}, batch_size=[*batch, N_AGENTS])
+    return TensorDict({"agents": agents, "state": torch.randn(*batch, STATE_DIM),
+                       "is_init": torch.zeros(*batch, 1, dtype=torch.bool)}, batch_size=list(batch))
+
+
+def test_mlp_actor_bounds_and_shared_parameters():
+    torch.manual_seed(0)
+    actor = make_actor(model_cfg(), OBS_DIM, N_AGENTS, action_spec())
+    td = obs_td(64)
+    td["agents", "observation"][:, 1] = td["agents", "observation"][:, 0]  # agent 1 sees what agent 0 sees
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        out = actor(td)
+    action = out["agents", "action"]
+    assert action.shape == (64, N_AGENTS, 4)
+    assert action.abs().max() <= 1.0
+    assert out["agents", "action_log_prob"].shape == (64, N_AGENTS)
+    # one parameter set for every agent: the same observation gives the same action
+    torch.testing.assert_close(action[:, 0], action[:, 1])
+    assert not torch.allclose(action[:, 0], action[:, 2])
+
+
+def test_critics_per_agent_values():
+    torch.manual_seed(0)
+    td = obs_td(8)
+    local = make_critic(model_cfg(), "decentralised", OBS_DIM, STATE_DIM, N_AGENTS)
+    central = make_critic(model_cfg(), "centralised", OBS_DIM, STATE_DIM, N_AGENTS)
+    v_local = local(td.clone())["agents", "state_value"]
+    v_central = central(td.clone())["agents", "state_value"]
+    assert v_local.shape == v_central.shape == (8, N_AGENTS, 1)
+    # the centralised critic reads only the state: changing observations leaves it unchanged
+    td2 = td.clone()
+    td2["agents", "observation"] = torch.randn_like(td2["agents", "observation"])
+    torch.testing.assert_close(central(td2)["agents", "state_value"], v_central)
+    assert not torch.allclose(local(td2)["agents", "state_value"], v_local)
+    # the agent index lets agents with one shared state have different values
+    assert v_central.std(dim=1).min() > 0
+
+
+def test_gru_recurrent_mode_replays_stepwise_log_probs():
+    """Log-probs of a collected [env, time] batch recomputed in recurrent mode (the loss's path) must
+    equal those the step-by-step rollout produced, including across a mid-chunk reset."""
+    torch.manual_seed(0)
+    cfg = model_cfg(name="gru", gru_hidden=16)
+    actor = make_actor(cfg, OBS_DIM, N_AGENTS, action_spec())
+    n_envs, steps = 3, 6
+    hidden = torch.zeros(n_envs, N_AGENTS, 1, 16)
+    frames = []
+    for t in range(steps):
+        td = obs_td(n_envs)
+        td["is_init"] = torch.tensor([[t == 0], [t in (0, 3)], [t == 0]])
+        # the env's primer zeroes the stored state of a sub-env that was just reset
+        td.set(HIDDEN, torch.where(td["is_init"][:, None, None], 0.0, hidden))
+        td = actor(td)
+        hidden = td[("next", *HIDDEN)]
+        frames.append(td.exclude("next"))
+    rollout = torch.stack(frames, dim=1)  # [env, time], as the collector lays it out
+    stepwise = rollout["agents", "action_log_prob"].clone()
+    replay = rollout.exclude(("agents", "action_log_prob"), ("agents", "loc"), ("agents", "scale"))
+    with set_recurrent_mode(True):
+        dist = actor.get_dist(replay)
+    replayed = dist.log_prob(rollout["agents", "action"])
+    torch.testing.assert_close(replayed, stepwise, atol=1e-4, rtol=1e-4)
+    # and the hidden state matters: without the reset flag the reset env's log-probs differ
+    replay_no_reset = replay.clone()
+    replay_no_reset["is_init"][1, 3] = False
+    with set_recurrent_mode(True):
+        other = actor.get_dist(replay_no_reset).log_prob(rollout["agents", "action"])
+    assert not torch.allclose(other[1, 3:], stepwise[1, 3:], atol=1e-4)
