@@ -22,10 +22,11 @@ from pursuit.world import NEIGHBOUR_OFFSETS, VoxelMap
 
 TABLE_VERSION = 2
 NUM_RAYS = 26
+LIDAR_BLOCK = 4096  # sensors per block of the LiDAR computation (see Sensing.lidar)
 _UNIT_RAYS = NEIGHBOUR_OFFSETS.double() / NEIGHBOUR_OFFSETS.double().norm(dim=-1, keepdim=True)
 # Bit b of a voxel's neighbourhood word is the occupancy of neighbour (b//9-1, b//3%3-1, b%3-1).
 _CENTRE_BIT = 13
-_NEIGHBOUR_WEIGHTS = (9.0, 3.0, 1.0)
+_NEIGHBOUR_WEIGHTS = (9, 3, 1)
 
 
 class SensingError(ValueError):
@@ -284,8 +285,8 @@ class Sensing:
             "shape": shape,
             "extent": shape.float() * self.voxel_size,
             "perm": _quarter_turn_permutations(),
-            "ray_basis": ray_basis,
-            "weights": torch.tensor(_NEIGHBOUR_WEIGHTS)[:, None, None],
+            "ray_basis_t": ray_basis.transpose(1, 2).contiguous(),
+            "int_weights": torch.tensor(_NEIGHBOUR_WEIGHTS, dtype=torch.int32)[:, None, None],
         }
 
     def to(self, device: str | torch.device) -> Sensing:
@@ -321,7 +322,7 @@ class Sensing:
         first occupied voxel or the world's border / lidar_range, capped at 1. A sensor inside an
         occupied voxel or outside the world reads 0 on every ray."""
         pos = self._points(pos, "pos")
-        lead, dtype, vs = pos.shape[:-1], pos.dtype, self.voxel_size
+        lead, dtype = pos.shape[:-1], pos.dtype
         p = pos.reshape(-1, 3)
         try:
             psi = torch.as_tensor(yaw, device=self.device, dtype=dtype).expand(lead).reshape(-1)
@@ -330,50 +331,86 @@ class Sensing:
                 f"yaw must have shape {tuple(lead)} to match pos, got {tuple(yaw.shape)}"
             ) from None
         psi = torch.remainder(psi, 2 * math.pi)
+        if len(p) <= LIDAR_BLOCK:
+            return self._lidar_block(p, psi).reshape(*lead, NUM_RAYS)
+        # Blocks of sensors keep the [3, 26, block] intermediates in cache: on the CPU this is
+        # memory-bound, and 4,096-sensor blocks measured 15-20 % faster than one 16,384 batch.
+        out = torch.empty(len(p), NUM_RAYS, dtype=dtype, device=self.device)
+        for start in range(0, len(p), LIDAR_BLOCK):
+            stop = start + LIDAR_BLOCK
+            out[start:stop] = self._lidar_block(p[start:stop], psi[start:stop])
+        return out.reshape(*lead, NUM_RAYS)
+
+    def _lidar_block(self, p: torch.Tensor, psi: torch.Tensor) -> torch.Tensor:
+        """Ranges [B, 26] for positions [B, 3] and yaw [B] in [0, 2 pi)."""
+        dtype, vs = p.dtype, self.voxel_size
         idx, inside, flat = self._voxel(p)
         # Position inside the voxel, moved 0.1 mm off the faces so that every distance is positive.
         q = (p - idx.to(dtype) * vs).clamp(1e-4, vs - 1e-4)
-        word = self._near_word[flat][:, None]
-        basis = torch.stack([torch.cos(psi), torch.sin(psi), torch.ones_like(psi)], -1)
-        d = torch.matmul(basis, self._ray_basis.to(dtype))  # [axis, B, ray]
-        inv = d.abs().reciprocal()  # inf on an axis the ray runs parallel to
-        ahead = d > 0
-        qa = q.T[:, :, None]
+        word = self._near_word.index_select(0, flat)
+        # Work in [axis, ray, sensor] layout: the per-sensor values then broadcast along the middle
+        # dimension and every elementwise loop runs over the long, contiguous sensor dimension.
+        basis = torch.stack([torch.cos(psi), torch.sin(psi), torch.ones_like(psi)])
+        ray_basis = self._ray_basis_t if dtype == torch.float32 else self._ray_basis_t.to(dtype)
+        d = torch.matmul(ray_basis, basis)  # [axis, ray, B]
+        # 1 / d is +-inf on an axis the ray runs parallel to, with the sign of that zero.
+        sinv = d.reciprocal()
+        inv = sinv.abs()
+        # torch.where is slow on the CPU, so the selections below are exact arithmetic: x * 1 + y * 0,
+        # a maximum of a positive and a negative value, or a division by a 0/1 mask where the
+        # unselected value is inf.
+        sign = sinv.sign()  # +-1, also on a parallel axis
+        ahead = sign.clamp(min=0)
+        qa = q.T[:, None, :]
         # Near field, exact: inside the 3x3x3 block a ray crosses one face per axis, at t[axis], and
         # then occupies the neighbour offset along every axis b crossed by then (t[b] <= t[axis]; at
-        # an exact tie, the voxel the ray is in just after the crossing).
-        dist = torch.where(ahead, vs - qa, qa)
-        t = dist * inv
+        # an exact tie, the voxel the ray is in just after the crossing). t = (vs - q) / |d| ahead,
+        # q / |d| behind, both written as (vs * ahead - q) / d; a parallel axis gives +inf.
+        t = torch.add(-qa, ahead, alpha=vs).mul_(sinv)
         t_exit = torch.add(t, inv, alpha=vs).amin(0)
-        w = torch.sign(d) * self._weights.to(dtype)
-        (wx, wy, wz), (tx, ty, tz) = w, t
-        crossed = [
-            wy * (ty <= tx) + wz * (tz <= tx),
-            wx * (tx <= ty) + wz * (tz <= ty),
-            wx * (tx <= tz) + wy * (ty <= tz),
-        ]
-        bits = torch.stack(crossed).add_(w).add_(_CENTRE_BIT).to(torch.int32)
-        occupied = ((word >> bits) & 1).bool()
-        t_near = torch.where(occupied, t, math.inf).amin(0)  # a hit at or past t_exit is no hit
+        tx, ty, tz = t
+        # The neighbour entered at crossing a has bit 13 + sum_b sign_b * weight_b * [t_b <= t_a]
+        # (weights 9, 3, 1); on a parallel axis either sign keeps the bit in range and changes
+        # nothing, as that axis is never crossed before another.
+        sw = sign.to(torch.int32).mul_(self._int_weights)
+        swx, swy, swz = sw
+        bits = torch.empty_like(sw)
+        bx, by, bz = bits
+        torch.add(swx, swy * (ty <= tx), out=bx).add_(swz * (tz <= tx))
+        torch.add(swy, swx * (tx <= ty), out=by).add_(swz * (tz <= ty))
+        torch.add(swz, swx * (tx <= tz), out=bz).add_(swy * (ty <= tz))
+        bits.add_(_CENTRE_BIT)
+        occupied = torch.bitwise_right_shift(word, bits).bitwise_and_(1)
+        # t / 0 = inf for a free neighbour (t > 0). A hit at or past t_exit is no hit.
+        t_near = t.div_(occupied).amin(0)
+        t_near /= t_near < t_exit
         # Far field: the face plane first hit from the sub-cell centre at the nearest yaw bin,
         # intersected with the true ray; never nearer than the block exit, never past the border.
         turns = torch.floor(psi * (2 * self.yaw_bins / math.pi)).long() % (4 * self.yaw_bins)
         cell = (q * (self.subcells / vs)).long().clamp(max=self.subcells - 1)
         cell = (cell[:, 0] * self.subcells + cell[:, 1]) * self.subcells + cell[:, 2]
         row = (flat * self.subcells**3 + cell) * self.yaw_bins + turns % self.yaw_bins
-        code = self._far_code[row].gather(1, self._perm[turns // self.yaw_bins]).long()
-        # Per sensor, the signed distance from its position to every coded plane: [B, codes].
-        to_plane = self._far_plane.to(dtype)[None, :] - q[:, self._far_axis]
-        t_far = to_plane.gather(1, code) / d.gather(0, self._far_axis[code][None])[0]
-        # A plane behind the true ray (its yaw bin tilts the other way) gives no hit.
-        t_far = torch.where((code > 0) & (t_far >= 0), t_far.nan_to_num(nan=math.inf), math.inf)
-        border = torch.where(ahead, self._extent.to(dtype)[:, None, None] - p.T[:, :, None], p.T[:, :, None])
-        border = border.clamp_(min=1e-4)  # as q: a sensor on the border is 0.1 mm inside
-        t_far = torch.minimum(torch.maximum(t_far, t_exit), (border * inv).amin(0))
-        ranges = torch.where(t_near < t_exit, t_near, t_far).clamp_(max=self.lidar_range)
-        free = inside & ((word[:, 0] >> _CENTRE_BIT) & 1 == 0)
-        ranges = torch.where(free[:, None], ranges, 0.0) / self.lidar_range
-        return ranges.reshape(*lead, NUM_RAYS)
+        perm = self._perm.index_select(0, turns // self.yaw_bins)
+        code = self._far_code.index_select(0, row).gather(1, perm).T.contiguous().long()  # [ray, B]
+        axis = self._far_axis.index_select(0, code.view(-1)).view_as(code)
+        far_plane = self._far_plane if dtype == torch.float32 else self._far_plane.to(dtype)
+        to_plane = far_plane.index_select(0, code.view(-1)).view_as(code) - q.T.gather(0, axis)
+        t_far = to_plane.div_(d.gather(0, axis[None])[0])
+        # No code, or a plane behind the true ray (its yaw bin tilts the other way), gives no hit:
+        # |t| / 0 is inf or, for 0 / 0, nan, which becomes inf.
+        valid = (code > 0) & (t_far >= 0)
+        t_far = t_far.abs_().div_(valid).nan_to_num_(nan=math.inf)
+        extent = self._extent if dtype == torch.float32 else self._extent.to(dtype)
+        pa = p.T[:, None, :]
+        # Time to the border along each axis: the positive one of (upper - p) / d and -(p - lower) / d
+        # (as q, a sensor on the border is 0.1 mm inside).
+        border = torch.maximum(
+            (extent[:, None, None] - pa).clamp_(min=1e-4) * sinv, pa.clamp(min=1e-4).neg_() * sinv
+        )
+        t_far = torch.minimum(torch.maximum(t_far, t_exit), border.amin(0))
+        ranges = torch.minimum(t_near, t_far).clamp_(max=self.lidar_range)
+        free = inside & ((word >> _CENTRE_BIT) & 1 == 0)
+        return ranges.mul_(free).div_(self.lidar_range).T
 
     def line_of_sight(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         """bool [...]: |a - b| <= visibility_range and the segment between the centres of the voxels
