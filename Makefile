@@ -24,7 +24,7 @@ demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-train +experiment=demo hydra.run.dir=$(OUT)/train
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval checkpoint=$(OUT)/train suite=main suite.stage=1 \
 		episodes=100 seeds=[0] threads=1 hydra.run.dir=$(OUT)/eval
-	$(VENV)/bin/pursuit-report $(OUT)/eval --out $(OUT)/report
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval --out $(OUT)/report --episode-steps 600
 	$(VENV)/bin/pursuit-map preview stage5 --out $(OUT)/report/stage5.png
 	@echo "demo: training log in $(OUT)/train, report in $(OUT)/report/report.md"
 

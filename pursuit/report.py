@@ -337,11 +337,17 @@ class Report:
 
 
 def write_report(
-    paths, out_dir, *, n_boot: int = 2000, ci: str = "stratified", tracker: str = "none"
+    paths, out_dir, *, n_boot: int = 2000, ci: str = "stratified", tracker: str = "none",
+    episodes: dict | None = None,
 ) -> Report:
+    """`episodes`: None renders no episode; else keyword arguments of
+    `report_media.episodes_section` (e.g. {"map_name": "stage5"}) for one episode per method."""
+    from pursuit import report_media
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results = gather(find_runs(paths), n_boot=n_boot, ci=ci)
+    runs = find_runs(paths)
+    results = gather(runs, n_boot=n_boot, ci=ci)
     md = [
         "# pursuit evaluation report",
         "",
@@ -367,6 +373,9 @@ def write_report(
         md += [f"## {title}", "", f"![{suite}]({plots[suite].name})", ""]
         md += zeroshot_table(by_method) if suite == "zeroshot" else sweep_table(by_method)
         md.append("")
+    md += report_media.curves_section(runs, out_dir, display_name)
+    if episodes is not None:
+        md += report_media.episodes_section(runs, out_dir, display_name, **episodes)
     md += ["## Runs", ""] + [
         f"- {suite} / {display_name(m)}: {', '.join(e['runs'])}"
         for suite, bm in results.items()
@@ -401,9 +410,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--tracker", choices=("none", "wandb"), default="none", help="also log to wandb (offline)"
     )
+    parser.add_argument("--no-episodes", action="store_true", help="skip the rendered episode per method")
+    parser.add_argument("--episode-map", default="stage5", help="map of the rendered episodes")
+    parser.add_argument("--episode-steps", type=int, default=None, help="cap on a rendered episode's steps")
     args = parser.parse_args(argv)
+    episodes = None
+    if not args.no_episodes:
+        overrides = {} if args.episode_steps is None else {"max_steps": args.episode_steps}
+        episodes = {"map_name": args.episode_map, "env_overrides": overrides}
     try:
-        report = write_report(args.runs, args.out, n_boot=args.n_boot, ci=args.ci, tracker=args.tracker)
+        report = write_report(
+            args.runs, args.out, n_boot=args.n_boot, ci=args.ci, tracker=args.tracker, episodes=episodes
+        )
     except (ReportError, metrics.EpisodeTableError) as err:
         print(f"pursuit-report: {err}", file=sys.stderr)
         return 2

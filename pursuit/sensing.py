@@ -247,7 +247,10 @@ class Sensing:
             tables = self._build()
             atomic_torch_save(tables, self.cache_path)
         self.build_seconds = time.perf_counter() - start
-        self._tables = {**tables, **self._constants()}
+        # Code 0 (no face within range) reads a plane at +inf, so that it needs no test at query time.
+        far_plane = tables["far_plane"].clone()
+        far_plane[0] = math.inf
+        self._tables = {**tables, "far_plane": far_plane, **self._constants()}
         self.to(device)
 
     def _build(self) -> dict[str, torch.Tensor]:
@@ -331,10 +334,11 @@ class Sensing:
                 f"yaw must have shape {tuple(lead)} to match pos, got {tuple(yaw.shape)}"
             ) from None
         psi = torch.remainder(psi, 2 * math.pi)
-        if len(p) <= LIDAR_BLOCK:
+        # On the CPU, blocks of sensors keep the [3, 26, block] intermediates in cache (the call is
+        # memory-bound; 4,096-sensor blocks measured 15-20 % faster than one 16,384 batch and 5x
+        # faster at 262,144). A GPU takes the whole batch: there each block would cost kernel launches.
+        if len(p) <= LIDAR_BLOCK or self.device.type != "cpu":
             return self._lidar_block(p, psi).reshape(*lead, NUM_RAYS)
-        # Blocks of sensors keep the [3, 26, block] intermediates in cache: on the CPU this is
-        # memory-bound, and 4,096-sensor blocks measured 15-20 % faster than one 16,384 batch.
         out = torch.empty(len(p), NUM_RAYS, dtype=dtype, device=self.device)
         for start in range(0, len(p), LIDAR_BLOCK):
             stop = start + LIDAR_BLOCK
@@ -352,29 +356,38 @@ class Sensing:
         # dimension and every elementwise loop runs over the long, contiguous sensor dimension.
         basis = torch.stack([torch.cos(psi), torch.sin(psi), torch.ones_like(psi)])
         ray_basis = self._ray_basis_t if dtype == torch.float32 else self._ray_basis_t.to(dtype)
-        d = torch.matmul(ray_basis, basis)  # [axis, ray, B]
+        # The z component of every ray is a per-ray constant (yaw turns about z), so only x and y
+        # are computed per sensor; z is broadcast from [ray, 1].
+        n = len(p)
+        d = torch.empty(3, NUM_RAYS, n, dtype=dtype, device=self.device)
+        torch.matmul(ray_basis[:2], basis, out=d[:2])
+        uz = ray_basis[2, :, 2:]  # [ray, 1]
+        d[2] = uz
         # 1 / d is +-inf on an axis the ray runs parallel to, with the sign of that zero.
-        sinv = d.reciprocal()
-        inv = sinv.abs()
+        sinv_xy, sinv_z = d[:2].reciprocal(), uz.reciprocal()
         # torch.where is slow on the CPU, so the selections below are exact arithmetic: x * 1 + y * 0,
         # a maximum of a positive and a negative value, or a division by a 0/1 mask where the
         # unselected value is inf.
-        sign = sinv.sign()  # +-1, also on a parallel axis
-        ahead = sign.clamp(min=0)
+        sign_xy, sign_z = sinv_xy.sign(), sinv_z.sign()  # +-1, also on a parallel axis
+        ahead_xy, ahead_z = sign_xy.clamp(min=0), sign_z.clamp(min=0)
         qa = q.T[:, None, :]
         # Near field, exact: inside the 3x3x3 block a ray crosses one face per axis, at t[axis], and
         # then occupies the neighbour offset along every axis b crossed by then (t[b] <= t[axis]; at
         # an exact tie, the voxel the ray is in just after the crossing). t = (vs - q) / |d| ahead,
         # q / |d| behind, both written as (vs * ahead - q) / d; a parallel axis gives +inf.
-        t = torch.add(-qa, ahead, alpha=vs).mul_(sinv)
-        t_exit = torch.add(t, inv, alpha=vs).amin(0)
+        t = torch.empty_like(d)
+        torch.add(-qa[:2], ahead_xy, alpha=vs, out=t[:2]).mul_(sinv_xy)
+        torch.add(-qa[2], ahead_z, alpha=vs, out=t[2]).mul_(sinv_z)
+        t_exit = torch.minimum(
+            torch.add(t[:2], sinv_xy.abs(), alpha=vs).amin(0), torch.add(t[2], sinv_z.abs(), alpha=vs)
+        )
         tx, ty, tz = t
         # The neighbour entered at crossing a has bit 13 + sum_b sign_b * weight_b * [t_b <= t_a]
         # (weights 9, 3, 1); on a parallel axis either sign keeps the bit in range and changes
         # nothing, as that axis is never crossed before another.
-        sw = sign.to(torch.int32).mul_(self._int_weights)
-        swx, swy, swz = sw
-        bits = torch.empty_like(sw)
+        swx, swy = sign_xy.to(torch.int32).mul_(self._int_weights[:2])
+        swz = sign_z.to(torch.int32).mul_(self._int_weights[2])
+        bits = torch.empty(t.shape, dtype=torch.int32, device=self.device)
         bx, by, bz = bits
         torch.add(swx, swy * (ty <= tx), out=bx).add_(swz * (tz <= tx))
         torch.add(swy, swx * (tx <= ty), out=by).add_(swz * (tz <= ty))
@@ -396,18 +409,20 @@ class Sensing:
         far_plane = self._far_plane if dtype == torch.float32 else self._far_plane.to(dtype)
         to_plane = far_plane.index_select(0, code.view(-1)).view_as(code) - q.T.gather(0, axis)
         t_far = to_plane.div_(d.gather(0, axis[None])[0])
-        # No code, or a plane behind the true ray (its yaw bin tilts the other way), gives no hit:
-        # |t| / 0 is inf or, for 0 / 0, nan, which becomes inf.
-        valid = (code > 0) & (t_far >= 0)
-        t_far = t_far.abs_().div_(valid).nan_to_num_(nan=math.inf)
+        # No code (a plane at +inf: t = +-inf) or a plane behind the true ray (its yaw bin tilts the
+        # other way) gives no hit: |t| / 0 is inf.
+        ahead_of_sensor = t_far >= 0
+        t_far = t_far.abs_().div_(ahead_of_sensor).nan_to_num_(nan=math.inf)
         extent = self._extent if dtype == torch.float32 else self._extent.to(dtype)
         pa = p.T[:, None, :]
         # Time to the border along each axis: the positive one of (upper - p) / d and -(p - lower) / d
         # (as q, a sensor on the border is 0.1 mm inside).
-        border = torch.maximum(
-            (extent[:, None, None] - pa).clamp_(min=1e-4) * sinv, pa.clamp(min=1e-4).neg_() * sinv
+        hi, lo = (extent[:, None, None] - pa).clamp_(min=1e-4), pa.clamp(min=1e-4).neg_()
+        border = torch.minimum(
+            torch.maximum(hi[:2] * sinv_xy, lo[:2] * sinv_xy).amin(0),
+            torch.maximum(hi[2] * sinv_z, lo[2] * sinv_z),
         )
-        t_far = torch.minimum(torch.maximum(t_far, t_exit), border.amin(0))
+        t_far = torch.minimum(torch.maximum(t_far, t_exit), border)
         ranges = torch.minimum(t_near, t_far).clamp_(max=self.lidar_range)
         free = inside & ((word >> _CENTRE_BIT) & 1 == 0)
         return ranges.mul_(free).div_(self.lidar_range).T

@@ -209,7 +209,7 @@ def tiny_training_config():
     register_train_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         return compose("config", overrides=[
-            "env.map=tiny", "env.max_steps=60", "logger=none", "train.num_envs=4", "train.rollout_steps=8",
+            "env.map=tiny", "env.max_steps=60", "logger=csv", "train.num_envs=4", "train.rollout_steps=8",
             "train.total_frames=32", "train.minibatch_size=32", "train.num_epochs=1", "train.progress=false",
             "model.actor_cells=[16]", "model.critic_cells=[16]",
             "train.curriculum.start_stage=1", "train.curriculum.final_stage=1",
@@ -271,8 +271,18 @@ def test_end_to_end_train_evaluate_report(tmp_path, capsys):
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(err) == 1 and "requires observation profile 'full'" in err[0]
 
-    assert report_main([str(tmp_path / "multirun"), "--out", str(tmp_path / "report"), "--n-boot", "50"]) == 0
+    assert report_main([
+        str(tmp_path / "multirun"), "--out", str(tmp_path / "report"), "--n-boot", "50",
+        "--episode-map", "tiny", "--episode-steps", "40",
+    ]) == 0  # fmt: skip
     report = (tmp_path / "report" / "report.md").read_text()
+    # One rendered episode per method, embedded, and the training run's curves.
+    for method in ("ours_lite", "apf_pn"):
+        for name in ("z_slices.png", "trajectory_3d.png", "episode.gif"):
+            assert (tmp_path / "report" / "episodes" / method / name).stat().st_size > 1000
+            assert f"episodes/{method}/{name}" in report
+    assert "![training curves](training_curves.png)" in report
+    assert (tmp_path / "report" / "training_curves.png").stat().st_size > 1000
     assert "## Sweep: speed" in report and "OURS-LITE" in report and "APF+PN" in report
     assert (tmp_path / "report" / "speed.png").stat().st_size > 1000
     marl = json.loads((tmp_path / "report" / "marl_eval.json").read_text())
