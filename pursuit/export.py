@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 from torch import nn
+
+from pursuit.cli_args import parse_key_values
 
 PROG = "pursuit-export"
 OBS = ("agents", "observation")
@@ -296,16 +296,7 @@ def export_actor(checkpoint: str | Path, out_dir: str | Path | None = None, *, o
 
 
 def parse_args(argv: list[str]):
-    schema = OmegaConf.structured(ExportConfig)
-    for arg in argv:
-        if "=" not in arg or arg.startswith("="):
-            raise ExportError(f"argument {arg!r} is not key=value; e.g. checkpoint=RUN/checkpoints/last.pt")
-    try:
-        cfg = OmegaConf.merge(schema, OmegaConf.from_dotlist(list(argv)))
-    except OmegaConfBaseException as err:
-        key = getattr(err, "full_key", None) or "?"
-        first = str(err).splitlines()[0]
-        raise ExportError(f"bad argument {key}: {first}; keys: {', '.join(schema.keys())}") from None
+    cfg = parse_key_values(ExportConfig, argv, ExportError, "checkpoint=RUN/checkpoints/last.pt")
     if not cfg.checkpoint:
         raise ExportError("nothing to export: give checkpoint=PATH (a checkpoint file or a training run dir)")
     if cfg.check_envs < 1 or cfg.check_steps < 1:

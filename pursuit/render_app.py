@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from omegaconf import OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
+from pursuit.cli_args import parse_key_values
 from pursuit.eval_config import EnvOverrides, TrackerConfig
 
 PROG = "pursuit-render"
@@ -49,16 +49,7 @@ class RenderAppError(ValueError):
 
 
 def parse_args(argv: list[str]):
-    schema = OmegaConf.structured(RenderAppConfig)
-    for arg in argv:
-        if "=" not in arg or arg.startswith("="):
-            raise RenderAppError(f"argument {arg!r} is not key=value; e.g. baseline=apf_pn map=tiny seed=0")
-    try:
-        cfg = OmegaConf.merge(schema, OmegaConf.from_dotlist(list(argv)))
-    except OmegaConfBaseException as err:
-        key = getattr(err, "full_key", None) or "?"
-        first = str(err).splitlines()[0]
-        raise RenderAppError(f"bad argument {key}: {first}; keys: {', '.join(schema.keys())}") from None
+    cfg = parse_key_values(RenderAppConfig, argv, RenderAppError, "baseline=apf_pn map=tiny seed=0")
     if bool(cfg.checkpoint) == bool(cfg.baseline):
         raise RenderAppError("give checkpoint=PATH or baseline=apf_pn (exactly one)")
     if cfg.max_frames < 2 or cfg.fps < 1:
