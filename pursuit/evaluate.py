@@ -191,6 +191,7 @@ def evaluate_suite(
     stats = dict(stats or {})
     meta = {
         "method": source.method, "suite": suite.name, "parameter": suite.parameter,
+        "stage": int(suite.stage), "map": str(suite.map),
         "settings": [s.name for s in settings], "episodes": num_episodes, "seeds": seed_list,
         "deterministic": deterministic, "seed_offset": seed_offset, "profile": source.profile,
         "env_overrides": {k: v for k, v in (env_overrides or {}).items() if v is not None},

@@ -356,7 +356,13 @@ def write_report(
         "",
     ]
     if "main" in results:
-        md += ["## Main benchmark (Stage 5)", "", *main_table(results), ""]
+        stages = sorted({r.meta.get("stage", 5) for r in runs if r.meta.get("suite") == "main"})
+        if stages == [5]:
+            md += ["## Main benchmark (Stage 5)", ""]
+        else:
+            md += [f"## Main benchmark (stage {', '.join(map(str, stages))})", "",
+                   "Not the paper's Stage-5 game: the paper's rows are for reference only.", ""]
+        md += [*main_table(results), ""]
     plots, all_series = {}, {}
     for suite in [s for s in ("speed", "yaw", "noise", "delay", "zeroshot") if s in results] + sorted(
         s for s in results if s not in ("main", "speed", "yaw", "noise", "delay", "zeroshot")

@@ -22,7 +22,7 @@ def success_count(method, train_seed, k):
     return 1 if method == "apf_pn" else 4 - k - train_seed
 
 
-def write_run(job_dir, method, train_seed, suite):
+def write_run(job_dir, method, train_seed, suite, stage=None):
     parameter, values = SUITES[suite]
     names = ["nominal" if v is None else f"{parameter}={v}" for v in values]
     meta = {
@@ -34,6 +34,8 @@ def write_run(job_dir, method, train_seed, suite):
         "seeds": EVAL_SEEDS,
         "source": {"frames": 1000 * (train_seed + 1)},
     }
+    if stage is not None:
+        meta["stage"] = stage
     job_dir.mkdir(parents=True)
     (job_dir / "eval_meta.json").write_text(json.dumps(meta))
     for k, (name, value) in enumerate(zip(names, values)):
@@ -140,3 +142,10 @@ def test_cli_writes_report_and_refuses_empty_dirs(report, tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main([str(tmp_path / "empty")]) == 2
     assert "no finished evaluation" in capsys.readouterr().err
+
+
+def test_main_heading_names_a_stage_other_than_five(tmp_path):
+    write_run(tmp_path / "runs" / "0", "ours_lite", 0, "main", stage=1)
+    text = write_report([tmp_path / "runs"], tmp_path / "report", n_boot=50).markdown.read_text()
+    assert "## Main benchmark (stage 1)" in text and "reference only" in text
+    assert "## Main benchmark (Stage 5)" not in text
