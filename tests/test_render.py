@@ -2,6 +2,7 @@
 
 import itertools
 import json
+import time
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -12,7 +13,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from pursuit.curves import moving_average, plot_training_curves, read_run, stage_changes
+from pursuit.curves import CurvesError, moving_average, plot_training_curves, read_run, stage_changes
 from pursuit.render import EpisodeRecord, band_edges, obstacle_faces, plot_trajectory_3d, plot_z_slices
 from pursuit.render_app import main
 from pursuit.render_video import episode_frames, frame_steps, mp4_available
@@ -223,7 +224,16 @@ def test_curves_from_an_offline_wandb_run(tmp_path):
                          log_env_packages=False)
     log_fake_training(logger)
     logger.experiment.finish()
-    (_, series), = read_run(tmp_path / "run").items()
+    # wandb's service process may still be flushing the run file when finish() returns (seen on a
+    # loaded machine), so give it a few seconds before concluding the history is missing.
+    for _ in range(40):
+        try:
+            (_, series), = read_run(tmp_path / "run").items()
+            break
+        except CurvesError:
+            time.sleep(0.5)
+    else:
+        (_, series), = read_run(tmp_path / "run").items()
     frames, ret = series["episode/return"]
     assert np.array_equal(frames, FRAMES) and np.allclose(ret, np.arange(40))
     assert stage_changes(series) == [(1500.0, 2), (3200.0, 3)]

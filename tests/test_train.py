@@ -4,6 +4,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -143,7 +144,13 @@ def test_wandb_offline_run_is_grouped_and_named(monkeypatch, tmp_path):
     assert code == 0
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert len(runs) == 1
-    record = next(runs[0].glob("run-*.wandb")).read_bytes()  # offline: config and metrics live here
     # the run name, its group, the job type, and a deep key of the full resolved config
     expected = [b"ours_lite_s3", b'"group":"ours_lite"', b'"job_type":"train"', b"time_limit_min"]
+    # wandb's service process may still be flushing the run file after the run ends (seen on a
+    # loaded machine): poll for a few seconds before judging its content.
+    for _ in range(40):
+        record = next(runs[0].glob("run-*.wandb")).read_bytes()  # offline: config and metrics live here
+        if all(e in record for e in expected):
+            break
+        time.sleep(0.5)
     assert [e for e in expected if e not in record] == [], (len(record), record[:400])
