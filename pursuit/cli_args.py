@@ -6,6 +6,9 @@ argument that is not `key=value` becomes one `error_cls` line that names it and 
 
 from __future__ import annotations
 
+import re
+import sys
+
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -21,3 +24,16 @@ def parse_key_values(schema_cls, argv: list[str], error_cls: type[Exception], ex
         key = getattr(err, "full_key", None) or "?"
         first = str(err).splitlines()[0]
         raise error_cls(f"bad argument {key}: {first}; keys: {', '.join(schema.keys())}") from None
+
+
+def is_pursuit_error(exc: BaseException) -> bool:
+    """A pursuit ValueError subclass is bad input, reported on one line; a library's own
+    ValueError is a bug to see in full."""
+    return isinstance(exc, ValueError) and type(exc).__module__.startswith("pursuit")
+
+
+def print_error(prog: str, err: BaseException) -> int:
+    """Print `err` to stderr on one line after `prog: ` and return the exit code 2."""
+    text = re.sub(r"\s+", " ", str(err)).strip()
+    print(f"{prog}: {text}", file=sys.stderr)
+    return 2

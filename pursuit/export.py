@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import logging
-import re
 import sys
 import warnings
 from dataclasses import dataclass
@@ -33,7 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from pursuit.cli_args import parse_key_values
+from pursuit.cli_args import is_pursuit_error, parse_key_values, print_error
 
 PROG = "pursuit-export"
 OBS = ("agents", "observation")
@@ -318,11 +317,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     except ValueError as err:
-        if not type(err).__module__.startswith("pursuit"):
+        if not is_pursuit_error(err):
             raise
-        text = re.sub(r"\s+", " ", str(err)).strip()
-        print(f"{PROG}: {text}", file=sys.stderr)
-        return 2
+        return print_error(PROG, err)
     errors = ", ".join(f"{k} {v:.1e}" for k, v in meta["parity_max_abs_error"].items())
     print(f"{PROG}: wrote {meta['out']}/actor.pt, actor.pt2 and actor.onnx ({meta['model']}, "
           f"{meta['observation']['dim']}-D observation); max |action - torchrl| {errors}")

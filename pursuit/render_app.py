@@ -21,7 +21,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from pursuit.cli_args import parse_key_values
+from pursuit.cli_args import is_pursuit_error, parse_key_values, print_error
 from pursuit.eval_config import EnvOverrides, TrackerConfig
 
 PROG = "pursuit-render"
@@ -121,11 +121,9 @@ def main(argv: list[str] | None = None) -> int:
         cfg = parse_args(argv)
         paths = run(cfg)
     except ValueError as err:  # RenderAppError, EvalConfigError, CheckpointError, EnvConfigError, ...
-        if not type(err).__module__.startswith("pursuit"):
+        if not is_pursuit_error(err):
             raise  # a library's own ValueError is a bug to see in full
-        text = re.sub(r"\s+", " ", str(err)).strip()
-        print(f"{PROG}: {text}", file=sys.stderr)
-        return 2
+        return print_error(PROG, err)
     print(f"{PROG}: wrote " + ", ".join(str(p) for p in paths.values()))
     return 0
 

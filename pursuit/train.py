@@ -34,6 +34,7 @@ from tqdm import tqdm
 
 from pursuit import checkpoint as ckpt
 from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_stage, signature
+from pursuit.cli_args import is_pursuit_error
 from pursuit.config import validate
 from pursuit.curriculum import Curriculum
 from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
@@ -265,7 +266,7 @@ def is_bad_input(exc: BaseException) -> bool:
     library's own ValueError is a bug to see in full."""
     if isinstance(exc, (HydraException, OmegaConfBaseException)):
         return True
-    return isinstance(exc, ValueError) and type(exc).__module__.startswith("pursuit")
+    return is_pursuit_error(exc)
 
 
 def exit_with(exc: BaseException) -> None:
