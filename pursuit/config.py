@@ -64,6 +64,7 @@ class ModelConfig:
     actor_cells: list[int] = field(default_factory=lambda: [128, 128])
     critic_cells: list[int] = field(default_factory=lambda: [128, 128])
     activation: str = "tanh"  # tanh | relu | elu
+    init_std: float = 1.0  # actor's Normal std (before the tanh) at initialisation
     gru_hidden: int = 128  # gru only: recurrent state size per agent
     gru_layers: int = 1
 
@@ -217,6 +218,7 @@ def validate(cfg) -> None:
         [*cfg.model.actor_cells, *cfg.model.critic_cells]
     ) < 1:
         raise ConfigError("model.actor_cells / model.critic_cells must be non-empty lists of sizes >= 1")
+    _positive(cfg, "model.init_std")
     _positive(cfg, "model.gru_hidden")
     _positive(cfg, "model.gru_layers")
     for key in ("train.num_envs", "train.rollout_steps", "train.total_frames", "train.num_epochs",

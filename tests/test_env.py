@@ -255,3 +255,21 @@ def test_docs_hold_the_generated_tables():
     assert weights_table() in doc, (
         "docs/environment.md: regenerate the weights table from reward.weights_table()"
     )
+
+
+def test_team_spawns_with_one_heading_and_matched_goals():
+    """At reset the four pursuers share a yaw (uniform per sub-env), and their frontier goals are
+    matched to them by least total distance: no other assignment of the same goals is shorter."""
+    import itertools
+
+    env = make_env(64)
+    env.set_seed(5)
+    env.reset()
+    s = env.state
+    assert torch.equal(s.yaw, s.yaw[:, :1].expand_as(s.yaw))
+    assert s.yaw[:, 0].std() > 1.0  # headings differ between sub-envs (uniform on [-pi, pi])
+    goals = env.game.tables.goal_points[s.goal_cell]  # [E, N, 3]
+    dist = torch.cdist(s.pos, goals)  # [E, pursuer, goal]
+    own = dist.diagonal(dim1=-2, dim2=-1).sum(-1)
+    best = torch.stack([dist[:, range(4), list(p)].sum(-1) for p in itertools.permutations(range(4))]).amin(0)
+    assert torch.allclose(own, best, atol=1e-4)

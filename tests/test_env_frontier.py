@@ -1,8 +1,10 @@
 """Exploration cells, explored-space ratio and frontier goals, against brute-force references."""
 
 import functools
+import itertools
 import math
 
+import pytest
 import torch
 
 from pursuit.env import frontier
@@ -71,7 +73,7 @@ def test_goals_are_unexplored_and_spread_by_angle():
     alive = torch.ones(5, 4, dtype=torch.bool)
     explored = torch.zeros(5, t.num_words, dtype=torch.long)
     min_angle = math.radians(45.0)
-    goals = frontier.assign_goals(t, pos, alive, explored, min_angle=min_angle)
+    goals = frontier.pick_goals(t, pos, alive, explored, min_angle=min_angle)
     assert goals.shape == (5, 4) and ((goals >= 0) & (goals < t.num_goals)).all()
     # Nothing explored: pursuer 0 takes its nearest goal point (no teammate picked before it).
     d0 = (t.goal_points - pos[:, :1]).norm(dim=-1)
@@ -123,3 +125,36 @@ def test_goals_due_on_period_or_reach():
         False,
         True,
     ]
+
+
+def test_assign_goals_hands_the_picked_goals_out_by_least_total_distance():
+    """assign_goals keeps pick_goals' set of goals and matches them to the pursuers with the least
+    total distance, checked against all 24 assignments enumerated in Python."""
+    m, t = _tables()
+    start = _free_points(m, 6, seed=11)
+    offsets = torch.tensor([[4.0, 4.0, 0.0], [4.0, -4.0, 0.0], [-4.0, 4.0, 0.0], [-4.0, -4.0, 0.0]])
+    pos = start.unsqueeze(1) + offsets
+    alive = torch.ones(6, 4, dtype=torch.bool)
+    alive[5, 2] = False
+    explored = torch.zeros(6, t.num_words, dtype=torch.long)
+    picked = frontier.pick_goals(t, pos, alive, explored, min_angle=math.radians(45.0))
+    goals = frontier.assign_goals(t, pos, alive, explored, min_angle=math.radians(45.0))
+    for e in range(6):
+        assert sorted(goals[e].tolist()) == sorted(picked[e].tolist())
+
+        def cost(order):
+            return sum(float((t.goal_points[g] - pos[e, i]).norm()) for i, g in enumerate(order) if alive[e, i])
+
+        best = min(cost(p) for p in itertools.permutations(picked[e].tolist()))
+        assert cost(goals[e].tolist()) == pytest.approx(best, rel=1e-5)
+
+
+def test_matched_goals_do_not_cross_the_formation():
+    """Two pursuers side by side and two goals on their sides: whichever order they were picked
+    in, each pursuer is sent to the goal on its own side (their straight legs do not cross)."""
+    where = {7: 100.0, 3: -100.0}  # goal cell -> x of its goal point: 7 in the east, 3 in the west
+    pursuers = [-1.0, 1.0]  # pursuer 0 west, pursuer 1 east
+    alive = torch.ones(1, 2, dtype=torch.bool)
+    for order in ([7, 3], [3, 7]):
+        d = torch.tensor([[[abs(p - where[g]) for g in order] for p in pursuers]])
+        assert frontier.match_goals(d, torch.tensor([order]), alive).tolist() == [[3, 7]]

@@ -6,6 +6,7 @@ of unexplored goal cells, spread over the team by farthest-point sampling with a
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -47,7 +48,23 @@ def assign_goals(
     min_angle: float,
     spread_cap: float = 120.0,
 ) -> torch.Tensor:
-    """Frontier goal cells [n, N] (indices into ``tables.goal_points``) for the given sub-envs.
+    """Frontier goal cells [n, N] (indices into ``tables.goal_points``) for the given sub-envs:
+    the goals of :func:`pick_goals`, handed out by :func:`match_goals`."""
+    goals = pick_goals(tables, pos, alive, explored, min_angle=min_angle, spread_cap=spread_cap)
+    dist = (tables.goal_points[goals].unsqueeze(-3) - pos.unsqueeze(-2)).norm(dim=-1)  # [n, pursuer, slot]
+    return match_goals(dist, goals, alive)
+
+
+def pick_goals(
+    tables: MapTables,
+    pos: torch.Tensor,
+    alive: torch.Tensor,
+    explored: torch.Tensor,
+    *,
+    min_angle: float,
+    spread_cap: float = 120.0,
+) -> torch.Tensor:
+    """N spread frontier goal cells [n, N], in the order the pursuers picked them.
 
     Candidates are the goal cells whose goal point is still unexplored (all goal cells once
     everything is explored). Pursuers pick in index order; pursuer i scores candidate c
@@ -86,3 +103,22 @@ def assign_goals(
         to_pick = (pts - pts[choice].unsqueeze(-2)).norm(dim=-1)
         spread = torch.where(alive[:, i : i + 1], torch.minimum(spread, to_pick), spread)
     return goals
+
+
+def match_goals(dist: torch.Tensor, goals: torch.Tensor, alive: torch.Tensor) -> torch.Tensor:
+    """The goals [n, N] handed out again by the assignment of least total distance, where
+    ``dist[e, i, j]`` is pursuer i's distance to goal j of sub-env e.
+
+    Pursuers start in a tight formation and pick in index order, so pursuer 0's goal may lie
+    behind pursuer 3: their legs cross within a few metres of the start, and a team that cannot
+    see itself (the 50-D profile) collides there. A least-total-distance assignment has no two
+    straight legs crossing (project choice; measured in docs/environment.md). N! = 24
+    permutations for 4 pursuers, all scored at once.
+    """
+    num_agents = goals.shape[1]
+    perms = torch.tensor(list(itertools.permutations(range(num_agents))), device=goals.device)  # [P, N]
+    to_goal = dist * alive.unsqueeze(-1).to(dist.dtype)  # a wreck's leg costs nothing
+    agent = torch.arange(num_agents, device=goals.device)
+    cost = to_goal[:, agent, perms].sum(-1)  # [n, P]
+    best = perms[cost.argmin(-1)]  # [n, N]: pursuer i takes slot best[i]
+    return goals.gather(-1, best)

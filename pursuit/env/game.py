@@ -93,7 +93,10 @@ class Game:
         anchor = t.voxel_centre(cand[start])
         pos = anchor.unsqueeze(-2) + self.spawn_offsets
         explored, explored_ratio, goal_cell = (x[start] for x in self._starts)
-        yaw = (torch.rand(num, n, generator=gen, device=dev) * 2.0 - 1.0) * math.pi
+        # One heading for the whole team (project choice): the lite profile cannot see teammates,
+        # so with a random yaw each, the same body-frame command sends the 8 m formation in four
+        # directions at once and most untrained episodes end in a teammate crash within ~50 steps.
+        yaw = ((torch.rand(num, 1, generator=gen, device=dev) * 2.0 - 1.0) * math.pi).expand(num, n).clone()
         tries = t.voxel_centre(cand[torch.randint(len(cand), (num, SPAWN_TRIES), generator=gen, device=dev)])
         gap = (tries - anchor.unsqueeze(-2)).norm(dim=-1)
         min_gap = max(self.cfg.evader_spawn_min_distance, 2.0 * self.capture_radius, 2.0 * t.voxel_size)
@@ -136,7 +139,7 @@ class Game:
         and a reset just looks them up."""
         t, n = self.tables, self.n
         key = (
-            f"v1_a{float(self.spawn_offsets.abs().max()):g}_ang{self.cfg.frontier_min_angle_deg:g}"
+            f"v2_a{float(self.spawn_offsets.abs().max()):g}_ang{self.cfg.frontier_min_angle_deg:g}"
             f"_r{self.cfg.visibility_range:g}_c{self.cfg.explore_cell_voxels}_g{self.cfg.frontier_cell_voxels}"
         )
         path = table_cache.cache_dir(t.cache_override) / f"env_starts_{t.map_hash}_{key}.pt"
