@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
-from torchrl.envs import Compose, InitTracker, RewardSum, TransformedEnv
+from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.modules import PopArtValueNorm, RunningValueNorm
 from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
 
@@ -19,7 +19,6 @@ from pursuit.config import Config, observation_blocks
 from pursuit.models import ACTION, OBS, STATE, VALUE
 
 REWARD = ("agents", "reward")
-EPISODE_RETURN = ("agents", "episode_reward")
 LOG_PROB = ("agents", "action_log_prob")
 LOSSES = {"ippo": IPPOLoss, "mappo": MAPPOLoss}
 
@@ -29,8 +28,9 @@ def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> Transfo
 
     The gate and the mask read the 83-D layout, so they come before anything that reshapes the
     observation: training adds ``VisibilityGate`` (tau of the env's stage; the curriculum moves
-    it), then ``ObservationMask`` keeps the baseline's blocks, ``RewardSum`` keeps episode returns,
-    and a GRU policy gets ``InitTracker`` and its recurrent-state primer.
+    it), then ``ObservationMask`` keeps the baseline's blocks, and a GRU policy gets ``InitTracker``
+    and its recurrent-state primer. No ``RewardSum``: the env reports the team's episode return
+    (SPEC §6) in ``("info", "episode_return")``, and a transform per step costs ~0.5 ms at 128 envs.
     """
     from pursuit.env import PursuitEnv  # the env and transforms are imported late: heavy, and
     from pursuit.transforms import ObservationMask, VisibilityGate  # not needed to validate a config
@@ -40,7 +40,6 @@ def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> Transfo
     if training:
         transforms.append(VisibilityGate(base.gate_tau))
     transforms.append(ObservationMask(observation_blocks(cfg)))
-    transforms.append(RewardSum(in_keys=[REWARD], out_keys=[EPISODE_RETURN]))
     primer = models.make_recurrent_primer(cfg.model, base.full_observation_spec[OBS].shape[-2])
     if primer is not None:
         transforms += [InitTracker(), primer]

@@ -66,8 +66,8 @@ def episode_metrics(data) -> tuple[dict[str, float], torch.Tensor]:
             metrics[f"episode/{flag}"] = _mean(info.get(flag))
     if "episode_steps" in info.keys():
         metrics["episode/length"] = _mean(info.get("episode_steps"))
-    episode_return = data.get(("next", "agents", "episode_reward"))[done]
-    metrics["episode/return"] = _mean(episode_return)  # per agent, averaged over agents
+    # The team return (SPEC §6: the mean reward over alive pursuers, summed over the episode).
+    metrics["episode/return"] = _mean(info.get("episode_return")) if "episode_return" in info.keys() else math.nan
     explored = data.get(("next", "info", "explored_ratio"), None)
     if explored is not None:
         metrics["episode/explored_ratio"] = _mean(explored[done]) if bool(done.any()) else math.nan

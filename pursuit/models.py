@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
-from torchrl.data import Unbounded
+from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
 from torchrl.modules import GRUModule, MultiAgentMLP, ProbabilisticActor, TanhNormal
 
@@ -143,6 +143,9 @@ def make_recurrent_primer(model_cfg, n_agents: int) -> TensorDictPrimer | None:
     """The env transform that zero-initialises the GRU state at reset (None for feed-forward)."""
     if model_cfg.name != "gru":
         return None
+    # Nested in an ``agents`` Composite of shape [n_agents], so the primed ``agents`` entry carries
+    # the agent dim the collector's stacked buffer expects even before the env writes into it.
+    hidden = Unbounded(shape=(n_agents, model_cfg.gru_layers, model_cfg.gru_hidden))
     return TensorDictPrimer(
-        {HIDDEN: Unbounded(shape=(n_agents, model_cfg.gru_layers, model_cfg.gru_hidden))}, expand_specs=True
+        Composite({HIDDEN[0]: Composite({HIDDEN[1]: hidden}, shape=(n_agents,))}), expand_specs=True
     )

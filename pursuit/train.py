@@ -111,6 +111,9 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         batch_size=cfg.train.minibatch_size // chunk,
     )
     n_minibatches = frames_per_batch // cfg.train.minibatch_size
+    keys = loss_module.tensor_keys
+    train_keys = [k for k in loss_module.in_keys if not (isinstance(k, tuple) and k[0] == "next")]
+    train_keys += [keys.advantage, keys.value_target, keys.value]
 
     logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
     checkpoint_dir = output_dir / "checkpoints"
@@ -129,7 +132,10 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
             loss_module.value_estimator(data, params=loss_module.critic_network_params,
                                         target_params=loss_module.target_critic_network_params)
         replay_buffer.empty()
-        replay_buffer.extend(data if recurrent else data.reshape(-1))
+        # The loss reads a few keys of the ~65 a batch carries (info, the 338-D state, "next"):
+        # storing only those makes every minibatch sample copy a fraction of the bytes.
+        train_data = data.select(*train_keys, strict=False)
+        replay_buffer.extend(train_data if recurrent else train_data.reshape(-1))
 
         update_start = time.perf_counter()
         training_tds = []

@@ -239,7 +239,9 @@ class PursuitEnv(EnvBase):
         return out.exclude(("agents", "reward"))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(("agents", "action"))
+        # Detached: the game is not differentiable, and an env.rollout(policy) outside no_grad would
+        # otherwise fail in the sensing kernels' out= matmuls.
+        action = tensordict.get(("agents", "action")).detach()
         state, lidar, guidance, events = self.game.step(self._state, action, self._rng)
         timer = self.game.timer
         with timer.phase("observation") if timer is not None else _null():
