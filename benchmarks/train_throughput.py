@@ -48,9 +48,14 @@ def ours(args) -> float:
         cfg = compose("config", overrides=overrides)
     with tempfile.TemporaryDirectory() as out:
         train(cfg, out)
-        rows = next(Path(out).glob("csv/*/scalars/time/frames_per_s.csv")).read_text().splitlines()
-    rates = [float(r[1]) for r in csv.reader(rows)][1:]
-    return len(rates) / sum(1.0 / r for r in rates)  # frames-weighted mean: every batch has equal frames
+        scalars = next(Path(out).glob("csv/*/scalars"))
+        column = {}
+        for name in ("frames_per_s", "collect_s", "update_s"):
+            rows = (scalars / f"time/{name}.csv").read_text().splitlines()
+            column[name] = [float(r[1]) for r in csv.reader(rows)][1:]
+    rates = column["frames_per_s"]
+    split = {k: sum(column[k]) / len(column[k]) for k in ("collect_s", "update_s")}
+    return len(rates) / sum(1.0 / r for r in rates), split  # frames-weighted mean: equal frames per batch
 
 
 def reference(args) -> float:
@@ -94,9 +99,10 @@ def reference(args) -> float:
                          sample_log_prob=(group, "action_log_prob"), value=(group, "state_value"))
     loss_module.make_value_estimator(ValueEstimators.MAGAE, gamma=0.99, lmbda=0.95)
     optim = torch.optim.Adam(loss_module.parameters(), 3e-4)
-    rates = []
+    rates, collect_s, update_s = [], [], []
     start = time.perf_counter()
     for data in collector:
+        collected = time.perf_counter()
         with torch.no_grad():
             loss_module.value_estimator(data, params=loss_module.critic_network_params,
                                         target_params=loss_module.target_critic_network_params)
@@ -112,10 +118,13 @@ def reference(args) -> float:
         collector.update_policy_weights_()
         now = time.perf_counter()
         rates.append(data.numel() / (now - start))
+        collect_s.append(collected - start)
+        update_s.append(now - collected)
         start = now
     collector.shutdown()
     rates = rates[1:]
-    return len(rates) / sum(1.0 / r for r in rates)
+    split = {"collect_s": sum(collect_s[1:]) / len(rates), "update_s": sum(update_s[1:]) / len(rates)}
+    return len(rates) / sum(1.0 / r for r in rates), split
 
 
 def main() -> None:
@@ -138,11 +147,14 @@ def main() -> None:
           f"{args.num_envs * args.rollout_steps} frames/batch, {args.epochs} epochs, "
           f"minibatch {args.minibatch}, "
           f"{args.cells}x2 MLPs, device {args.device}, {args.threads} thread(s)", flush=True)
-    ref = reference(args)
-    print(f"torchrl MAPPO recipe, VMAS simple_tag (4 adversaries): {ref:10.0f} frames/s", flush=True)
+    ref, ref_split = reference(args)
+    print(f"torchrl MAPPO recipe, VMAS simple_tag (4 adversaries): {ref:10.0f} frames/s  "
+          f"(collect {ref_split['collect_s']:.2f} s + update {ref_split['update_s']:.2f} s per batch)",
+          flush=True)
     torch.set_num_threads(args.threads)
-    mine = ours(args)
-    print(f"pursuit-train ({args.baseline}, map {args.map}):         {mine:10.0f} frames/s")
+    mine, split = ours(args)
+    print(f"pursuit-train ({args.baseline}, map {args.map}):         {mine:10.0f} frames/s  "
+          f"(collect {split['collect_s']:.2f} s + update {split['update_s']:.2f} s per batch)")
     rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     print(f"ratio ours / reference: {mine / ref:.2f}  (target >= 1.0)")
     print(f"peak resident memory of this process: {rss_gib:.2f} GiB  (target <= 4 GiB)")

@@ -67,7 +67,8 @@ def episode_metrics(data) -> tuple[dict[str, float], torch.Tensor]:
     if "episode_steps" in info.keys():
         metrics["episode/length"] = _mean(info.get("episode_steps"))
     # The team return (SPEC §6: the mean reward over alive pursuers, summed over the episode).
-    metrics["episode/return"] = _mean(info.get("episode_return")) if "episode_return" in info.keys() else math.nan
+    has_return = "episode_return" in info.keys()
+    metrics["episode/return"] = _mean(info.get("episode_return")) if has_return else math.nan
     explored = data.get(("next", "info", "explored_ratio"), None)
     if explored is not None:
         metrics["episode/explored_ratio"] = _mean(explored[done]) if bool(done.any()) else math.nan

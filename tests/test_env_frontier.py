@@ -142,8 +142,9 @@ def test_assign_goals_hands_the_picked_goals_out_by_least_total_distance():
     for e in range(6):
         assert sorted(goals[e].tolist()) == sorted(picked[e].tolist())
 
-        def cost(order):
-            return sum(float((t.goal_points[g] - pos[e, i]).norm()) for i, g in enumerate(order) if alive[e, i])
+        def cost(order, e=e):
+            legs = [(t.goal_points[g] - pos[e, i]).norm() for i, g in enumerate(order) if alive[e, i]]
+            return float(sum(legs))
 
         best = min(cost(p) for p in itertools.permutations(picked[e].tolist()))
         assert cost(goals[e].tolist()) == pytest.approx(best, rel=1e-5)
