@@ -74,7 +74,7 @@ def test_collector_random_policy_with_partial_resets():
     num_envs = 8
     env = make_env(num_envs)
     env.set_seed(1)
-    collector = Collector(env, None, frames_per_batch=num_envs * 40, total_frames=num_envs * 80)
+    collector = Collector(env, None, frames_per_batch=num_envs * 100, total_frames=num_envs * 300)
     batches = list(collector)
     collector.shutdown()
     data = torch.cat(batches, dim=-1)  # [E, T]
@@ -258,14 +258,25 @@ def test_docs_hold_the_generated_tables():
 
 
 def test_team_spawns_with_one_heading_and_matched_goals():
-    """At reset the four pursuers share a yaw (uniform per sub-env), and their frontier goals are
-    matched to them by least total distance: no other assignment of the same goals is shorter."""
+    """At reset the four pursuers stand on a 24 m square (env.team_spawn_spacing) at the centres of
+    clear voxels, share a yaw (uniform per sub-env), the evader is at least 2 x capture radius from
+    every pursuer, and the frontier goals are matched to the pursuers by least total distance: no
+    other assignment of the same goals is shorter."""
     import itertools
 
     env = make_env(64)
     env.set_seed(5)
     env.reset()
     s = env.state
+    tables = env.game.tables
+    gaps = torch.cdist(s.pos, s.pos)
+    assert torch.allclose(gaps[:, 0, 1], torch.full((64,), 24.0))
+    assert (gaps + 100 * torch.eye(4) >= 24.0 - 1e-4).all()
+    voxel = (s.pos / tables.voxel_size).floor().long()
+    clear = {tuple(v) for v in tables.spawn_voxels.tolist()}
+    assert all(tuple(v) in clear for v in voxel.reshape(-1, 3).tolist())
+    assert torch.allclose(s.pos, (voxel.float() + 0.5) * tables.voxel_size)
+    assert (s.dist >= 2 * env.game.capture_radius - 1e-4).all()
     assert torch.equal(s.yaw, s.yaw[:, :1].expand_as(s.yaw))
     assert s.yaw[:, 0].std() > 1.0  # headings differ between sub-envs (uniform on [-pi, pi])
     goals = env.game.tables.goal_points[s.goal_cell]  # [E, N, 3]

@@ -66,6 +66,7 @@ class EnvConfig:
     explore_cell_voxels: int = 3  # edge of the coarse exploration cells, in voxels (3 -> 18 m)
     frontier_cell_voxels: int = 6  # edge of the frontier goal cells, in voxels (6 -> 36 m)
     explore_period: int = 4  # steps between explored-mask updates of a sub-env
+    team_spawn_spacing: float = 24.0  # m: side of the team's starting square (pursuers in 4 clear voxels)
     evader_spawn_min_distance: float = 12.0  # m (2 voxels, SPEC); raised to 2 x capture radius
     evader_obstacle_distance: float = 12.0  # m: the repulsive evader pushes off obstacles nearer
     reward: RewardConfig = field(default_factory=RewardConfig)

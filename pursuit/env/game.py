@@ -12,6 +12,7 @@ import math
 import time
 
 import torch
+import torch.nn.functional as F
 
 from pursuit import cache as table_cache
 from pursuit.env import dynamics as dyn
@@ -48,6 +49,32 @@ class PhaseTimer:
 _NULL = contextlib.nullcontext()
 
 
+def team_formation(tables: MapTables, spacing: float, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(anchor voxels [A, 3], pursuer offsets [n, 3] in metres) of the team's start (project choice).
+
+    The pursuers start at the centres of four clear voxels (free, with 26 free neighbours) on the
+    corners of a square ``spacing`` metres wide, level, around an anchor voxel; every anchor whose
+    four corners are clear is a start. Starting apart matters because the 50-D profile cannot see
+    teammates, and exploration noise alone brings blind pursuers 2 m apart. Maps with no such
+    square (tiny ones) fall back to an 8 m square around one clear voxel's centre, reaching into
+    its free neighbours (3.6 m inside the voxel when the map has no clear voxel at all).
+    """
+    k = int(round(spacing / (2.0 * tables.voxel_size)))
+    corners = torch.tensor([[1, 1, 0], [1, -1, 0], [-1, 1, 0], [-1, -1, 0]], device=tables.device)[:n]
+    if tables.spawn_clear and k >= 1:
+        clear = torch.zeros(tables.shape, dtype=torch.bool, device=tables.device)
+        clear[tuple(tables.spawn_voxels.T)] = True
+        padded = F.pad(clear[None, None].float(), (k, k, k, k, k, k))[0, 0] > 0
+        X, Y, Z = tables.shape
+        ok = torch.ones_like(clear)
+        for dx, dy, dz in (corners * k).tolist():
+            ok &= padded[k + dx : k + dx + X, k + dy : k + dy + Y, k + dz : k + dz + Z]
+        if ok.any():
+            return ok.nonzero(), (corners * k).to(torch.float32) * tables.voxel_size
+    a = (2.0 / 3.0 if tables.spawn_clear else 0.3) * tables.voxel_size
+    return tables.spawn_voxels, corners.to(torch.float32) * a
+
+
 class Game:
     def __init__(self, cfg: EnvConfig, tables: MapTables, planner, sensing, device):
         self.cfg = cfg
@@ -57,12 +84,7 @@ class Game:
         self.device = torch.device(device)
         self.n = cfg.num_pursuers
         self.max_speed = torch.tensor(cfg.max_speed, dtype=torch.float32, device=self.device)
-        # Pursuers start on a square around a clear voxel's centre: 8 m apart, reaching into its
-        # free neighbours (or 3.6 m apart inside the voxel when the map offers no clear voxel).
-        a = (2.0 / 3.0 if tables.spawn_clear else 0.3) * tables.voxel_size
-        self.spawn_offsets = torch.tensor(
-            [[a, a, 0.0], [a, -a, 0.0], [-a, a, 0.0], [-a, -a, 0.0]], device=self.device
-        )[: self.n]
+        self.anchors, self.spawn_offsets = team_formation(tables, cfg.team_spawn_spacing, self.n)
         self.timer: PhaseTimer | None = None
         self._starts = self._start_tables()
         self.set_stage(cfg.stage)
@@ -84,21 +106,22 @@ class Game:
 
     # ----- spawn ----------------------------------------------------------------------------
     def spawn(self, num: int, gen: torch.Generator) -> GameState:
-        """Fresh episodes for ``num`` sub-envs: pursuers together in one clear voxel of the largest
-        free component, the evader in another, at least max(evader_spawn_min_distance,
-        2 x capture radius) from the pursuers' voxel centre (project choices)."""
+        """Fresh episodes for ``num`` sub-envs: the team on its formation (:func:`team_formation`)
+        around a random anchor, the evader at a clear voxel's centre at least
+        max(evader_spawn_min_distance, 2 x capture radius, 2 voxels) from every pursuer (project
+        choices)."""
         t, dev, n = self.tables, self.device, self.n
         cand = t.spawn_voxels
-        start = torch.randint(len(cand), (num,), generator=gen, device=dev)
-        anchor = t.voxel_centre(cand[start])
+        start = torch.randint(len(self.anchors), (num,), generator=gen, device=dev)
+        anchor = t.voxel_centre(self.anchors[start])
         pos = anchor.unsqueeze(-2) + self.spawn_offsets
         explored, explored_ratio, goal_cell = (x[start] for x in self._starts)
         # One heading for the whole team (project choice): the lite profile cannot see teammates,
-        # so with a random yaw each, the same body-frame command sends the 8 m formation in four
-        # directions at once and most untrained episodes end in a teammate crash within ~50 steps.
+        # so with a random yaw each, the same body-frame command sends the formation four ways at
+        # once (docs/environment.md gives the measured effect).
         yaw = ((torch.rand(num, 1, generator=gen, device=dev) * 2.0 - 1.0) * math.pi).expand(num, n).clone()
         tries = t.voxel_centre(cand[torch.randint(len(cand), (num, SPAWN_TRIES), generator=gen, device=dev)])
-        gap = (tries - anchor.unsqueeze(-2)).norm(dim=-1)
+        gap = torch.cdist(tries, pos).amin(-1)  # [num, tries]: to the nearest pursuer
         min_gap = max(self.cfg.evader_spawn_min_distance, 2.0 * self.capture_radius, 2.0 * t.voxel_size)
         ok = gap >= min_gap
         pick = torch.where(ok.any(-1), ok.to(torch.int8).argmax(-1), gap.argmax(-1))
@@ -139,19 +162,19 @@ class Game:
         and a reset just looks them up."""
         t, n = self.tables, self.n
         key = (
-            f"v2_a{float(self.spawn_offsets.abs().max()):g}_ang{self.cfg.frontier_min_angle_deg:g}"
+            f"v3_a{float(self.spawn_offsets.abs().max()):g}_ang{self.cfg.frontier_min_angle_deg:g}"
             f"_r{self.cfg.visibility_range:g}_c{self.cfg.explore_cell_voxels}_g{self.cfg.frontier_cell_voxels}"
         )
         path = table_cache.cache_dir(t.cache_override) / f"env_starts_{t.map_hash}_{key}.pt"
         if path.is_file():
             try:
                 words, ratios, goals = torch.load(path, weights_only=True)
-                if words.shape == (len(t.spawn_voxels), t.num_words):
+                if words.shape == (len(self.anchors), t.num_words):
                     return words.to(self.device), ratios.to(self.device), goals.to(self.device)
             except (OSError, RuntimeError, EOFError, ValueError):
                 pass  # a corrupt or stale cache file is rebuilt, never trusted
         words, ratios, goals = [], [], []
-        for chunk in torch.split(t.spawn_voxels, 2048):  # chunked only to bound memory
+        for chunk in torch.split(self.anchors, 2048):  # chunked only to bound memory
             pos = t.voxel_centre(chunk).unsqueeze(-2) + self.spawn_offsets
             alive = torch.ones(len(chunk), n, dtype=torch.bool, device=self.device)
             zero = torch.zeros(len(chunk), t.num_words, dtype=torch.long, device=self.device)
