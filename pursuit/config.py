@@ -84,8 +84,10 @@ class CurriculumConfig:
 
 @dataclass
 class TrainConfig:
-    num_envs: int = 128
-    rollout_steps: int = 64  # env steps per sub-environment per iteration
+    # Project choice: 256 x 32 = 8,192 frames per batch. Against 128 x 64, the same frames give twice
+    # the episodes in flight and ~15 % more frames/s on this CPU; measured in docs/training.md.
+    num_envs: int = 256
+    rollout_steps: int = 32  # env steps per sub-environment per iteration
     total_frames: int = 50_000_000  # env steps over all sub-environments (not agent steps)
     time_limit_min: float = 0.0  # stop (with a final checkpoint) after this many minutes; 0: no limit
     num_epochs: int = 4
