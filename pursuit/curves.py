@@ -25,7 +25,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 PANELS = (("episode/success", "success rate"), ("episode/collision", "collision rate"),
-          ("episode/return", "episode return (per agent)"))
+          ("episode/return", "team episode return"))
 STAGE = "curriculum/stage"
 _WANDB_BLOCK = 32768  # the transaction log is LevelDB's log format: 32 KiB blocks, 7-byte record headers
 _WANDB_HEADER = 7  # b":W&B" + magic (2 bytes) + version (1 byte)
