@@ -100,8 +100,9 @@ def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu"
             MultiAgentMLP(n_agent_inputs=head_inputs, n_agent_outputs=2 * action_dim, n_agents=n_agents,
                           centralized=False, share_params=True, num_cells=list(model_cfg.actor_cells),
                           activation_class=activation, device=device),
-            # The policy's std at initialisation: torchrl's default (1.0 before the tanh) makes the
-            # untrained drones fly so erratically that nearly every episode ends in a crash.
+            # model.init_std: the std (before the tanh) where the network outputs zero, i.e. at
+            # initialisation. Default 1.0, torchrl's; lower values trained into hovering
+            # (docs/training.md).
             NormalParamExtractor(scale_mapping=f"biased_softplus_{model_cfg.init_std}"),
         ),
         in_keys=[head_key],

@@ -92,3 +92,14 @@ def test_gru_recurrent_mode_replays_stepwise_log_probs():
     with set_recurrent_mode(True):
         other = actor.get_dist(replay_no_reset).log_prob(rollout["agents", "action"])
     assert not torch.allclose(other[1, 3:], stepwise[1, 3:], atol=1e-4)
+
+
+def test_init_std_sets_the_policy_scale_where_the_network_outputs_zero():
+    """model.init_std is the Normal's std (before the tanh) when the MLP head outputs zeros."""
+    for init_std in (0.4, 1.0):
+        actor = make_actor(model_cfg(init_std=init_std), OBS_DIM, N_AGENTS, action_spec())
+        with torch.no_grad():
+            for p in actor.parameters():
+                p.zero_()
+        out = actor(obs_td(8))
+        assert torch.allclose(out["agents", "scale"], torch.full((8, N_AGENTS, 4), init_std))
