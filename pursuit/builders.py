@@ -16,11 +16,13 @@ from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
 from pursuit import models
 from pursuit.checkpoint import CheckpointError, check_compatible, compatibility_signature, load_checkpoint
 from pursuit.config import Config, observation_blocks
+from pursuit.env.layout import masked_slice
 from pursuit.models import ACTION, OBS, STATE, VALUE
 
 REWARD = ("agents", "reward")
 LOG_PROB = ("agents", "action_log_prob")
 LOSSES = {"ippo": IPPOLoss, "mappo": MAPPOLoss}
+SHIFTED_BUDGET = 2  # extra critic slots per rollout for the shifted GAE (see make_loss)
 
 
 def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> TransformedEnv:
@@ -68,8 +70,12 @@ def env_dims(env) -> dict:
 
 def make_policy(cfg, env):
     dims = env_dims(env)
+    prior = None
+    if cfg.model.guidance_prior:
+        guidance = masked_slice(observation_blocks(cfg), "guidance")  # present: config.validate checks
+        prior = models.GuidancePrior(guidance, tuple(cfg.env.max_speed), yaw_gain=cfg.model.prior_yaw_gain)
     return models.make_actor(cfg.model, dims["obs_dim"], dims["n_agents"], env.full_action_spec_unbatched,
-                             env.device)
+                             env.device, prior=prior)
 
 
 def make_critic(cfg, env):
@@ -96,7 +102,13 @@ def make_loss(cfg, actor, critic):
     # The reward is per agent; done/terminated stay at the root, and MultiAgentGAE broadcasts
     # them over the agent dim.
     loss.set_keys(reward=REWARD, action=ACTION, sample_log_prob=LOG_PROB, value=VALUE)
-    loss.make_value_estimator(ValueEstimators.MAGAE, gamma=alg.gamma, lmbda=alg.lmbda)
+    # shifted: the critic runs once over a rollout's T observations plus its last "next" one, not
+    # twice over T (root and "next"); it saves ~0.05 s of each default batch. A timeout needs one
+    # more slot for its true next observation (terminations need none); 3000-step episodes put at
+    # most one in a rollout, hence the budget of 2. Samples beyond the budget are marked False in
+    # "shifted_valid", and torchrl's losses mask them.
+    loss.make_value_estimator(ValueEstimators.MAGAE, gamma=alg.gamma, lmbda=alg.lmbda, shifted=True,
+                              shifted_budget=SHIFTED_BUDGET)
     return loss
 
 

@@ -65,6 +65,9 @@ class ModelConfig:
     critic_cells: list[int] = field(default_factory=lambda: [128, 128])
     activation: str = "tanh"  # tanh | relu | elu
     init_std: float = 1.0  # actor's Normal std (before the tanh) at initialisation
+    # Residual actor: add the guidance-following command (models.GuidancePrior) to the loc.
+    guidance_prior: bool = False
+    prior_yaw_gain: float = 2.0  # action units per radian between heading and guidance
     gru_hidden: int = 128  # gru only: recurrent state size per agent
     gru_layers: int = 1
 
@@ -96,7 +99,10 @@ class TrainConfig:
     lr_schedule: str = "constant"  # constant | linear | cosine (over total_frames)
     lr_final_fraction: float = 0.1  # linear / cosine: final lr as a fraction of lr
     max_grad_norm: float | None = 1.0  # None disables clipping (the norm is still logged)
-    checkpoint_every: int = 50  # iterations; 0 writes only the final checkpoint
+    # iterations; 0 writes only the final checkpoint. A periodic checkpoint restarts every episode
+    # (exact resume, docs/training.md); 100 x 32 steps outlasts a 3000-step episode, so training
+    # episodes can still time out and the logged success does not hide timeouts.
+    checkpoint_every: int = 100
     keep_checkpoints: int = 3  # periodic iter_*.pt files kept besides last.pt
     resume: str | None = None  # a checkpoint file, a run dir, or "auto"
     progress: bool = True  # tqdm bar
@@ -221,6 +227,9 @@ def validate(cfg) -> None:
     ) < 1:
         raise ConfigError("model.actor_cells / model.critic_cells must be non-empty lists of sizes >= 1")
     _positive(cfg, "model.init_std")
+    if cfg.model.guidance_prior and "guidance" not in observation_blocks(cfg):
+        raise ConfigError("model.guidance_prior=true needs the guidance block in the actor's observation; "
+                          "add it to baseline.blocks or set model.guidance_prior=false")
     _positive(cfg, "model.gru_hidden")
     _positive(cfg, "model.gru_layers")
     for key in ("train.num_envs", "train.rollout_steps", "train.total_frames", "train.num_epochs",

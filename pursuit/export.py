@@ -21,6 +21,7 @@ export_meta.json (shapes, observation blocks, action scale, parity errors), pari
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import sys
@@ -49,9 +50,10 @@ class _DeterministicHead(nn.Module):
     """MLP output [..., 2A] -> TanhNormal deterministic sample [..., A], as torchrl computes it."""
 
     def __init__(self, mlp: nn.Module, action_dim: int, low: torch.Tensor, high: torch.Tensor,
-                 tanh_loc: bool, upscale: float):
+                 tanh_loc: bool, upscale: float, prior: nn.Module | None = None):
         super().__init__()
         self.mlp = mlp
+        self.prior = prior  # models.GuidancePrior of a residual actor: adds its command to the loc
         self.action_dim = action_dim
         self.tanh_loc = tanh_loc
         self.upscale = float(upscale)
@@ -59,8 +61,10 @@ class _DeterministicHead(nn.Module):
         self.register_buffer("centre", ((high + low) / 2).float())
         self.register_buffer("half_range", ((high - low) / 2).float())
 
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
+    def forward(self, features: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
         loc = self.mlp(features)[..., : self.action_dim]  # NormalParamExtractor: loc is the first half
+        if self.prior is not None:
+            loc = self.prior(observation, loc)
         if self.tanh_loc:
             loc = torch.tanh(loc / self.upscale) * self.upscale
         action = torch.tanh(loc).clamp(-TANH_LIMIT, TANH_LIMIT)
@@ -75,7 +79,7 @@ class MLPActorExport(nn.Module):
         self.head = head
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        return self.head(observation)
+        return self.head(observation, observation)
 
 
 class GRUActorExport(nn.Module):
@@ -88,12 +92,14 @@ class GRUActorExport(nn.Module):
 
     def forward(self, observation: torch.Tensor, hidden: torch.Tensor):
         features, next_hidden = self.gru(observation.unsqueeze(1), hidden.transpose(0, 1).contiguous())
-        return self.head(features[:, 0]), next_hidden.transpose(0, 1)
+        return self.head(features[:, 0], observation), next_hidden.transpose(0, 1)
 
 
 def deterministic_actor(policy) -> nn.Module:
     """The plain `nn.Module` of a `pursuit.models.make_actor` policy's deterministic action."""
     from torchrl.modules import GRUModule, MultiAgentMLP, TanhNormal
+
+    from pursuit.models import GuidancePrior
 
     mlps = [m for m in policy.modules() if isinstance(m, MultiAgentMLP)]
     grus = [m for m in policy.modules() if isinstance(m, GRUModule)]
@@ -110,11 +116,10 @@ def deterministic_actor(policy) -> nn.Module:
     action_dim = net[-1].out_features // 2
     low = torch.as_tensor(kwargs.get("low", -1.0), dtype=torch.float32).cpu().expand(action_dim)
     high = torch.as_tensor(kwargs.get("high", 1.0), dtype=torch.float32).cpu().expand(action_dim)
+    priors = [m for m in policy.modules() if isinstance(m, GuidancePrior)]
     head = _DeterministicHead(net, action_dim, low, high, kwargs.get("tanh_loc", False),
-                              kwargs.get("upscale", 5.0))
+                              kwargs.get("upscale", 5.0), copy.deepcopy(priors[0]).cpu() if priors else None)
     if grus:
-        import copy
-
         return GRUActorExport(copy.deepcopy(grus[0].gru), head).cpu().eval()
     return MLPActorExport(head).cpu().eval()
 

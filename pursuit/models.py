@@ -87,8 +87,41 @@ class AgentStateInput(nn.Module):
         return torch.cat([per_agent, self.eye.expand(*shape, -1)], -1)
 
 
-def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu") -> ProbabilisticActor:
-    """The stochastic policy; ``action_spec`` is the env's (full) action spec."""
+class GuidancePrior(nn.Module):
+    """The base command of a residual actor (``model.guidance_prior``), as a pre-tanh offset.
+
+    Fly along the guidance direction g (body frame, SPEC §5) at the highest speed the body-frame
+    bounds allow, scaled along g so the direction survives saturation, and turn toward g:
+
+        v = s * v_x_max * g,   s = min(1, min_k bound_k / |v_x_max * g_k|)
+        yaw rate = clip(k_psi * atan2(g_y, g_x))
+
+    The actor's loc is this command's atanh (at ``saturation`` of full scale) plus the network's
+    output, so an untrained actor follows the planner and learning shapes the local control around
+    it: obstacle clearance, the chase, the spread of the team. It reads only the pursuer's own
+    guidance channel, so it adds no communication. Where g is zero (no path) it adds nothing.
+    """
+
+    def __init__(self, guidance: slice, max_speed, yaw_gain: float = 2.0, saturation: float = 0.95):
+        super().__init__()
+        self.guidance = guidance
+        self.register_buffer("bound", torch.as_tensor(max_speed, dtype=torch.float32))
+        self.yaw_gain = float(yaw_gain)
+        self.saturation = float(saturation)
+
+    def forward(self, observation: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
+        g = observation[..., self.guidance]
+        v = g * self.bound[0]
+        scale = (self.bound / v.abs().clamp_min(1e-6)).amin(-1, keepdim=True).clamp(max=1.0)
+        yaw = (self.yaw_gain * torch.atan2(g[..., 1:2], g[..., 0:1])).clamp(-1.0, 1.0)
+        command = torch.cat([v * scale / self.bound, yaw], -1)
+        return loc + torch.atanh(command * self.saturation)
+
+
+def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu",
+               prior: GuidancePrior | None = None) -> ProbabilisticActor:
+    """The stochastic policy; ``action_spec`` is the env's (full) action spec. With ``prior`` the
+    actor is residual: the prior's command is added to the network's loc."""
     action_dim = action_spec[ACTION].shape[-1]
     activation = ACTIVATIONS[model_cfg.activation]
     if model_cfg.name == "gru":
@@ -108,11 +141,12 @@ def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu"
         in_keys=[head_key],
         out_keys=[LOC, SCALE],
     )
+    modules = [head]
     if model_cfg.name == "gru":
-        module = TensorDictSequential(AgentsGRU(obs_dim, model_cfg.gru_hidden, model_cfg.gru_layers, device),
-                                      head)
-    else:
-        module = head
+        modules.insert(0, AgentsGRU(obs_dim, model_cfg.gru_hidden, model_cfg.gru_layers, device))
+    if prior is not None:
+        modules.append(TensorDictModule(prior.to(device), in_keys=[OBS, LOC], out_keys=[LOC]))
+    module = TensorDictSequential(*modules) if len(modules) > 1 else head
     bounds = action_spec[ACTION].space
     return ProbabilisticActor(
         module=module,

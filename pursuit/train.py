@@ -40,6 +40,8 @@ from pursuit.curriculum import Curriculum
 from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
+# Written by the shifted GAE; torchrl's losses mask the samples it marks False.
+SHIFTED_VALID = "shifted_valid"
 DIAGNOSTIC_KEYS = ("entropy", "kl_approx", "clip_fraction", "explained_variance", "ESS")
 
 
@@ -111,9 +113,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         batch_size=cfg.train.minibatch_size // chunk,
     )
     n_minibatches = frames_per_batch // cfg.train.minibatch_size
-    keys = loss_module.tensor_keys
-    train_keys = [k for k in loss_module.in_keys if not (isinstance(k, tuple) and k[0] == "next")]
-    train_keys += [keys.advantage, keys.value_target, keys.value]
+    train_keys = train_keys_of(loss_module)
 
     logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
     checkpoint_dir = output_dir / "checkpoints"
@@ -129,8 +129,9 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         frames += data.numel()
 
         with torch.no_grad():
-            loss_module.value_estimator(data, params=loss_module.critic_network_params,
-                                        target_params=loss_module.target_critic_network_params)
+            # No params: the shifted single call (see make_loss) needs the same parameters at t
+            # and t + 1, and without params the estimator runs the critic as it is.
+            loss_module.value_estimator(data)
         replay_buffer.empty()
         # The loss reads a few keys of the ~65 a batch carries (info, the 338-D state, "next"):
         # storing only those makes every minibatch sample copy a fraction of the bytes.
@@ -225,6 +226,14 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     if logger is not None:
         logger.close()
     return metrics
+
+
+def train_keys_of(loss_module) -> list:
+    """The batch entries the PPO epochs read: the loss's inputs at time t, GAE's outputs, and the
+    shifted GAE's validity mask."""
+    keys = loss_module.tensor_keys
+    train_keys = [k for k in loss_module.in_keys if not (isinstance(k, tuple) and k[0] == "next")]
+    return train_keys + [keys.advantage, keys.value_target, keys.value, SHIFTED_VALID]
 
 
 def lr_factor(train_cfg, n_iterations: int):

@@ -97,10 +97,12 @@ def test_typo_and_wrong_type_fail_at_composition():
         ("baseline.blocks=[lidar,wings]", "baseline.blocks"),
         ("train.curriculum.start_stage=4", "train.curriculum.start_stage"),
         ("logger.backend=mlflow", "logger.backend"),
+        ("baseline.blocks=[lidar,target_dp]", "model.guidance_prior"),
     ],
 )
 def test_validate_names_the_bad_key(override, key):
-    cfg = make(override, "train.curriculum.final_stage=3") if "start_stage" in override else make(override)
+    extra = {"start_stage": "train.curriculum.final_stage=3", "target_dp": "model.guidance_prior=true"}
+    cfg = make(override, *[v for k, v in extra.items() if k in override])
     with pytest.raises(pc.ConfigError, match=key.replace(".", r"\.")) as info:
         pc.validate(cfg)
     assert "\n" not in str(info.value)

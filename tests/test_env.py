@@ -284,3 +284,28 @@ def test_team_spawns_with_one_heading_and_matched_goals():
     own = dist.diagonal(dim1=-2, dim2=-1).sum(-1)
     best = torch.stack([dist[:, range(4), list(p)].sum(-1) for p in itertools.permutations(range(4))]).amin(0)
     assert torch.allclose(own, best, atol=1e-4)
+
+
+def test_capped_evader_spawn_stays_within_the_cap():
+    """env.evader_spawn_max_distance draws the evader within that distance of the nearest pursuer,
+    at a clear voxel's centre and at least 2 x capture radius away; without it, map-wide."""
+    cap = 60.0
+    env = make_env(256, map="stage5", stage=1, evader_spawn_max_distance=cap)
+    env.set_seed(3)
+    env.reset()
+    s = env.state
+    nearest = s.dist.amin(-1)
+    assert (nearest >= 2 * env.game.capture_radius - 1e-4).all()
+    assert (nearest <= cap + 1e-4).float().mean() >= 0.99  # the rest keep a map-wide draw
+    tables = env.game.tables
+    voxel = (s.evader_pos / tables.voxel_size).floor().long()
+    clear = {tuple(v) for v in tables.spawn_voxels.tolist()}
+    assert all(tuple(v) in clear for v in voxel.tolist())
+    assert torch.allclose(s.evader_pos, (voxel.float() + 0.5) * tables.voxel_size)
+
+    anywhere = make_env(256, map="stage5", stage=1)
+    anywhere.set_seed(3)
+    anywhere.reset()
+    assert (anywhere.state.dist.amin(-1) > cap).float().mean() > 0.5  # map-wide: median ~145 m
+    with pytest.raises(EnvConfigError, match="evader_spawn_max_distance"):
+        make_env(2, evader_spawn_max_distance=-5.0)

@@ -85,6 +85,19 @@ def test_gru_step_exports_with_an_explicit_hidden_state(tmp_path):
     assert np.abs(hidden).max() > 0.01  # the recurrence actually carried state
 
 
+@pytest.mark.parametrize("model", [[], ["model=gru", "model.gru_hidden=16", "model.actor_cells=[16]"]])
+def test_residual_actor_exports_with_its_guidance_prior(tmp_path, model):
+    run = tmp_path / "residual"
+    save_untrained_checkpoint(run, "model.guidance_prior=true", "model.actor_cells=[16]", *model)
+    meta = export_actor(run, check_envs=1, check_steps=10)
+    assert max(meta["parity_max_abs_error"].values()) <= 1e-5
+    record = np.load(Path(meta["out"]) / "parity_observations.npz")
+    # The prior drives the untrained actor: actions follow the guidance channel (50-D slice 41:44).
+    forward = record["action"][..., 0]
+    guidance_x = record["observation"][..., 41]
+    assert np.corrcoef(forward.ravel(), guidance_x.ravel())[0, 1] > 0.5
+
+
 @pytest.mark.parametrize("args, message", [
     ([], "give checkpoint=PATH"),
     (["checkpoint=/does/not/exist.pt"], "is not a checkpoint file"),

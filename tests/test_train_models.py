@@ -103,3 +103,25 @@ def test_init_std_sets_the_policy_scale_where_the_network_outputs_zero():
                 p.zero_()
         out = actor(obs_td(8))
         assert torch.allclose(out["agents", "scale"], torch.full((8, N_AGENTS, 4), init_std))
+
+
+def test_guidance_prior_flies_along_guidance_within_the_bounds():
+    """A residual actor whose network outputs zero acts the prior's command: full speed along the
+    guidance direction, scaled along it to the body-frame bounds (8, 4, 3 m/s), and a turn toward
+    it; 0.95 of full scale. Hand-computed: g = (0.6, 0, 0.8) -> v = 8 g = (4.8, 0, 6.4) -> scale
+    3 / 6.4 -> (2.25, 0, 3) m/s -> (0.28125, 0, 1) of the bounds; g = (0, 1, 0) -> (0, 4, 0) m/s
+    and yaw rate clip(2 * pi / 2) = 1; g = 0 -> no command."""
+    from pursuit.models import GuidancePrior
+
+    prior = GuidancePrior(slice(41, 44), (8.0, 4.0, 3.0), yaw_gain=2.0)
+    actor = make_actor(model_cfg(), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.zero_()
+    td = obs_td(3)
+    guidance = torch.tensor([[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+    td["agents", "observation"][..., 41:44] = guidance.unsqueeze(1)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        action = actor(td)["agents", "action"]
+    expected = 0.95 * torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    torch.testing.assert_close(action, expected.unsqueeze(1).expand(3, N_AGENTS, 4), atol=1e-5, rtol=0)

@@ -68,6 +68,9 @@ class EnvConfig:
     explore_period: int = 4  # steps between explored-mask updates of a sub-env
     team_spawn_spacing: float = 24.0  # m: side of the team's starting square (pursuers in 4 clear voxels)
     evader_spawn_min_distance: float = 12.0  # m (2 voxels, SPEC); raised to 2 x capture radius
+    # m: the evader spawns at most this far from the nearest pursuer; None: anywhere (a curriculum
+    # knob; docs/environment.md has the measured effect of 60 m at Stage 1)
+    evader_spawn_max_distance: float | None = None
     evader_obstacle_distance: float = 12.0  # m: the repulsive evader pushes off obstacles nearer
     reward: RewardConfig = field(default_factory=RewardConfig)
 
@@ -151,6 +154,11 @@ def _validate(cfg: EnvConfig) -> None:
     for key in positive:
         if not getattr(cfg, key) > 0:
             raise EnvConfigError(f"env.{key} must be positive, got {getattr(cfg, key)}")
+    if cfg.evader_spawn_max_distance is not None and cfg.evader_spawn_max_distance <= 0:
+        raise EnvConfigError(
+            f"env.evader_spawn_max_distance must be positive (null: anywhere), "
+            f"got {cfg.evader_spawn_max_distance}"
+        )
     speed, radius, _ = cfg.stage_values()
     if speed < 0 or radius <= 0:
         raise EnvConfigError(

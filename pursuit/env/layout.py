@@ -77,6 +77,17 @@ def indices(block_names) -> list[int]:
     return [i for b in OBS_LAYOUT if b.name in wanted for i in range(b.start, b.stop)]
 
 
+def masked_slice(block_names, name: str) -> slice | None:
+    """Where block ``name`` sits in the observation the named blocks make (None if absent)."""
+    pos = 0
+    for b in OBS_LAYOUT:
+        if b.name in set(block_names):
+            if b.name == name:
+                return slice(pos, pos + b.size)
+            pos += b.size
+    return None
+
+
 def _check() -> None:
     pos = 0
     for b in OBS_LAYOUT:

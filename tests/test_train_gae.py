@@ -1,0 +1,73 @@
+"""The trainer's GAE: torchrl's shifted single critic call gives the two-call advantages, and the
+samples it cannot place are marked for the loss to mask.
+
+Reference: the same ``MultiAgentGAE`` with ``shifted=False``, which runs the critic on the root
+and on ``"next"`` separately and so makes no assumption about the rollout layout.
+"""
+
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.collectors import Collector
+from torchrl.objectives import ValueEstimators
+
+from pursuit.builders import make_critic, make_env, make_loss, make_policy
+from pursuit.train import CONF_DIR, SHIFTED_VALID, train_keys_of
+
+
+def collected_batch(max_steps: int):
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        cfg = compose("config", overrides=["+experiment=tiny", f"env.max_steps={max_steps}", "seed=0"])
+    torch.manual_seed(0)
+    env = make_env(cfg, 16)
+    env.set_seed(0)
+    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
+    loss = make_loss(cfg, policy, critic)
+    collector = Collector(env, policy, frames_per_batch=16 * 32, total_frames=16 * 32,
+                          auto_register_policy_transforms=False)
+    data = next(iter(collector))
+    collector.shutdown()
+    return cfg, loss, data
+
+
+def shifted_advantages(loss, data):
+    """The trainer's call: the estimator make_loss configured, without params."""
+    out = data.clone()
+    with torch.no_grad():
+        loss.value_estimator(out)
+    return out
+
+
+def reference_advantages(cfg, loss, data):
+    """Two critic calls, root and "next" (replaces the loss's estimator)."""
+    loss.make_value_estimator(ValueEstimators.MAGAE, gamma=cfg.algorithm.gamma, lmbda=cfg.algorithm.lmbda)
+    out = data.clone()
+    with torch.no_grad():
+        loss.value_estimator(out, params=loss.critic_network_params,
+                             target_params=loss.target_critic_network_params)
+    return out
+
+
+def test_shifted_gae_equals_two_call_gae_across_resets():
+    # 20-step episodes in 32-step rollouts: every sub-env has one timeout inside the batch, the
+    # most a 3000-step episode can put in a rollout.
+    cfg, loss, data = collected_batch(max_steps=20)
+    assert data["next", "truncated"].any(-2).all(), "every sub-env should time out in the batch"
+    fast = shifted_advantages(loss, data)
+    reference = reference_advantages(cfg, loss, data)
+    assert fast[SHIFTED_VALID].all()
+    torch.testing.assert_close(fast["advantage"], reference["advantage"])
+    torch.testing.assert_close(fast["value_target"], reference["value_target"])
+
+
+def test_unplaceable_samples_are_marked_and_reach_the_loss():
+    # 8-step episodes: four timeouts per 32-step rollout, more than the shifted budget holds; the
+    # displaced tail is marked invalid, and the trainer stores the mask for the loss.
+    cfg, loss, data = collected_batch(max_steps=8)
+    fast = shifted_advantages(loss, data)
+    valid = fast[SHIFTED_VALID]
+    assert not valid.all()
+    reference = reference_advantages(cfg, loss, data)
+    # Kept samples have exact values (their advantages bootstrap at the cut, as at a timeout).
+    value = ("agents", "state_value")
+    torch.testing.assert_close(fast[value][valid], reference[value][valid])
+    assert SHIFTED_VALID in train_keys_of(loss)
