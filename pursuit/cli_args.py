@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import sys
+from collections.abc import Callable
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -37,3 +38,28 @@ def print_error(prog: str, err: BaseException) -> int:
     text = re.sub(r"\s+", " ", str(err)).strip()
     print(f"{prog}: {text}", file=sys.stderr)
     return 2
+
+
+def run_cli(prog: str, doc: str, argv: list[str] | None, body: Callable[[list[str]], str],
+            missing_extra: str | None = None) -> int:
+    """The shared ``main`` of the small apps: ``--help`` prints ``doc``; ``body(argv)`` does the work
+    and returns the line to print; bad input (a pursuit ``ValueError``) becomes one line and exit
+    code 2. With ``missing_extra``, an ``ImportError`` names that pip extra instead of a traceback."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a in ("-h", "--help") for a in argv):
+        print(doc)
+        return 0
+    try:
+        message = body(argv)
+    except ImportError as err:
+        if missing_extra is None:
+            raise
+        print(f"{prog}: {err.name or err} is missing; install the extra: pip install -e '.[{missing_extra}]'",
+              file=sys.stderr)
+        return 2
+    except ValueError as err:
+        if not is_pursuit_error(err):
+            raise  # a library's own ValueError is a bug to see in full
+        return print_error(prog, err)
+    print(f"{prog}: {message}")
+    return 0

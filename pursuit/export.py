@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from pursuit.cli_args import is_pursuit_error, parse_key_values, print_error
+from pursuit.cli_args import parse_key_values, run_cli
 
 PROG = "pursuit-export"
 OBS = ("agents", "observation")
@@ -309,26 +309,15 @@ def parse_args(argv: list[str]):
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if any(a in ("-h", "--help") for a in argv):
-        print(__doc__)
-        return 0
-    try:
-        cfg = parse_args(argv)
+    def body(args: list[str]) -> str:
+        cfg = parse_args(args)
         meta = export_actor(cfg.checkpoint, cfg.out, opset=cfg.opset, check_envs=cfg.check_envs,
                             check_steps=cfg.check_steps, atol=cfg.atol)
-    except ImportError as err:
-        print(f"{PROG}: {err.name or err} is missing; install the extra: pip install -e '.[export]'",
-              file=sys.stderr)
-        return 2
-    except ValueError as err:
-        if not is_pursuit_error(err):
-            raise
-        return print_error(PROG, err)
-    errors = ", ".join(f"{k} {v:.1e}" for k, v in meta["parity_max_abs_error"].items())
-    print(f"{PROG}: wrote {meta['out']}/actor.pt, actor.pt2 and actor.onnx ({meta['model']}, "
-          f"{meta['observation']['dim']}-D observation); max |action - torchrl| {errors}")
-    return 0
+        errors = ", ".join(f"{k} {v:.1e}" for k, v in meta["parity_max_abs_error"].items())
+        return (f"wrote {meta['out']}/actor.pt, actor.pt2 and actor.onnx ({meta['model']}, "
+                f"{meta['observation']['dim']}-D observation); max |action - torchrl| {errors}")
+
+    return run_cli(PROG, __doc__, argv, body, missing_extra="export")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from pursuit.cli_args import is_pursuit_error, parse_key_values, print_error
+from pursuit.cli_args import parse_key_values, run_cli
 from pursuit.eval_config import EnvOverrides, TrackerConfig
 
 PROG = "pursuit-render"
@@ -113,19 +113,12 @@ def run(cfg) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if any(a in ("-h", "--help") for a in argv):
-        print(__doc__)
-        return 0
-    try:
-        cfg = parse_args(argv)
-        paths = run(cfg)
-    except ValueError as err:  # RenderAppError, EvalConfigError, CheckpointError, EnvConfigError, ...
-        if not is_pursuit_error(err):
-            raise  # a library's own ValueError is a bug to see in full
-        return print_error(PROG, err)
-    print(f"{PROG}: wrote " + ", ".join(str(p) for p in paths.values()))
-    return 0
+    # Bad input here: RenderAppError, EvalConfigError, CheckpointError, EnvConfigError, ...
+    def body(args: list[str]) -> str:
+        paths = run(parse_args(args))
+        return "wrote " + ", ".join(str(p) for p in paths.values())
+
+    return run_cli(PROG, __doc__, argv, body)
 
 
 if __name__ == "__main__":

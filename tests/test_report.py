@@ -7,7 +7,8 @@ import pytest
 from matplotlib.image import imread
 
 from pursuit import metrics
-from pursuit.report import PAPER_MAIN, main, marl_eval_json, plot_sweep, write_report
+from pursuit.report import main, write_report
+from pursuit.report_tables import PAPER_MAIN, marl_eval_json, plot_sweep
 
 SUITES = {
     "main": ("none", [None]),
