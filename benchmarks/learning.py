@@ -5,8 +5,9 @@
 Trains with the default settings (plus any overrides) for a wall-clock budget, then prints the
 success rate against frames and wall time. "success" is the training success rate over the
 curriculum's window of recent episodes (the last 200 by default), so it is a stochastic policy's.
-Then the final checkpoint is evaluated as SPEC §9 evaluates: greedy actions, no gate, one episode
-in each of ``--eval-episodes`` sub-envs (outside the training budget).
+Then the final checkpoint, and for reference the untrained policy (the run's initial weights), are
+evaluated as SPEC §9 evaluates: greedy actions, no gate, one episode in each of ``--eval-episodes``
+sub-envs (outside the training budget).
 SPEC §10 target: >= 0.8 within 30 minutes on this 2-core CPU.
 """
 
@@ -17,9 +18,10 @@ import csv
 import tempfile
 from pathlib import Path
 
+import torch
 from hydra import compose, initialize_config_dir
 
-from pursuit.builders import make_env, policy_from_checkpoint, set_stage
+from pursuit.builders import make_env, make_policy, policy_from_checkpoint, set_stage
 from pursuit.evaluate import run_episodes
 from pursuit.train import CONF_DIR, train
 
@@ -50,7 +52,9 @@ def main() -> None:
         train(cfg, out)
         recent, batch, elapsed = (read(out, n) for n in
                                   ("curriculum/recent_success", "episode/success", "time/elapsed_s"))
-        greedy = evaluate_greedy(out / "checkpoints" / "last.pt", args.eval_episodes, cfg.env.max_steps)
+        greedy = evaluate_greedy(*policy_from_checkpoint(out / "checkpoints" / "last.pt"), args.eval_episodes)
+    torch.manual_seed(cfg.seed)  # the initial weights of the trained run
+    untrained = evaluate_greedy(make_policy(cfg, make_env(cfg, 1, training=False)), cfg, args.eval_episodes)
     steps = sorted(recent)
     print(f"OURS-LITE, Stage 1 of the Stage-5 map, {args.minutes} min budget; overrides: {args.overrides}")
     print(f"{'frames':>12} {'wall s':>8} {'batch success':>14} {'recent success':>15}")
@@ -62,17 +66,17 @@ def main() -> None:
               f"after {elapsed[steps[-1]]:.0f} s")
     else:
         print(f"target success >= {TARGET}: reached at {reached} frames, {elapsed[reached]:.0f} s")
-    print(f"final policy, greedy, {args.eval_episodes} episodes of Stage 1: success {greedy['success']:.3f}, "
-          f"collision {greedy['collision']:.3f}, timeout {greedy['timeout']:.3f}, "
-          f"mean steps of successes {greedy['steps']:.0f}")
+    for name, rates in (("final", greedy), ("untrained", untrained)):
+        print(f"{name} policy, greedy, {args.eval_episodes} episodes of Stage 1: "
+              f"success {rates['success']:.3f}, collision {rates['collision']:.3f}, "
+              f"timeout {rates['timeout']:.3f}, mean steps of successes {rates['steps']:.0f}")
 
 
-def evaluate_greedy(checkpoint: Path, episodes: int, max_steps: int) -> dict[str, float]:
-    policy, cfg = policy_from_checkpoint(checkpoint)
+def evaluate_greedy(policy, cfg, episodes: int) -> dict[str, float]:
     env = make_env(cfg, episodes, training=False)
     set_stage(env, 1)
     env.set_seed(12345)
-    out = run_episodes(env, policy, max_steps, deterministic=True)
+    out = run_episodes(env, policy, cfg.env.max_steps, deterministic=True)
     rates = {k: float(out[k].float().mean()) for k in ("success", "collision", "timeout")}
     won = out["success"]
     rates["steps"] = float(out["steps"][won].float().mean()) if bool(won.any()) else float("nan")
