@@ -1,6 +1,6 @@
 """Training throughput: pursuit's full loop next to torchrl's MAPPO recipe on VMAS, in one process.
 
-    .venv/bin/python benchmarks/train_throughput.py [--iterations 3] [--num-envs 128] ...
+    .venv/bin/python benchmarks/train_throughput.py [--iterations 3] [--rounds 3] [--threads 1] ...
 
 Ours: `pursuit.train.train` (collect with PursuitEnv + transforms, multi-agent GAE, PPO epochs,
 logging, curriculum) at the given batch settings. Reference: the loop of torchrl's
@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import csv
 import resource
+import statistics
 import sys
 import tempfile
 import time
@@ -141,22 +142,30 @@ def main() -> None:
     parser.add_argument("--baseline", default="ours_lite")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=defaults.train.threads)
+    parser.add_argument("--rounds", type=int, default=3, help="alternating reference/ours rounds")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"settings: {args.num_envs} sub-envs x {args.rollout_steps} steps = "
           f"{args.num_envs * args.rollout_steps} frames/batch, {args.epochs} epochs, "
           f"minibatch {args.minibatch}, "
           f"{args.cells}x2 MLPs, device {args.device}, {args.threads} thread(s)", flush=True)
-    ref, ref_split = reference(args)
-    print(f"torchrl MAPPO recipe, VMAS simple_tag (4 adversaries): {ref:10.0f} frames/s  "
-          f"(collect {ref_split['collect_s']:.2f} s + update {ref_split['update_s']:.2f} s per batch)",
-          flush=True)
-    torch.set_num_threads(args.threads)
-    mine, split = ours(args)
-    print(f"pursuit-train ({args.baseline}, map {args.map}):         {mine:10.0f} frames/s  "
-          f"(collect {split['collect_s']:.2f} s + update {split['update_s']:.2f} s per batch)")
+    # Rounds alternate the two loops, so a change in the machine's load hits both alike; each
+    # round's ratio is printed, and the summary is the median over rounds.
+    ratios = []
+    for r in range(args.rounds):
+        ref, ref_split = reference(args)
+        print(f"round {r + 1}: torchrl MAPPO recipe, VMAS simple_tag (4 adversaries): {ref:8.0f} frames/s  "
+              f"(collect {ref_split['collect_s']:.2f} s + update {ref_split['update_s']:.2f} s per batch)",
+              flush=True)
+        torch.set_num_threads(args.threads)
+        mine, split = ours(args)
+        print(f"round {r + 1}: pursuit-train ({args.baseline}, map {args.map}): {mine:8.0f} frames/s  "
+              f"(collect {split['collect_s']:.2f} s + update {split['update_s']:.2f} s per batch); "
+              f"ratio {mine / ref:.2f}", flush=True)
+        ratios.append(mine / ref)
     rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-    print(f"ratio ours / reference: {mine / ref:.2f}  (target >= 1.0)")
+    median = statistics.median(ratios)
+    print(f"ratio ours / reference, median of {args.rounds} round(s): {median:.2f}  (target >= 1.0)")
     print(f"peak resident memory of this process: {rss_gib:.2f} GiB  (target <= 4 GiB)")
     sys.stdout.flush()
 
