@@ -154,3 +154,12 @@ def test_wandb_offline_run_is_grouped_and_named(monkeypatch, tmp_path):
             break
         time.sleep(0.5)
     assert [e for e in expected if e not in record] == [], (len(record), record[:400])
+
+
+@pytest.mark.parametrize("norm, stat", [("popart", "value_norm.debiasing_term"),
+                                        ("running", "value_norm.count")])
+def test_value_normalisers_train_and_update_their_statistics(tmp_path, norm, stat):
+    train(make_cfg(f"algorithm.value_norm={norm}", "train.checkpoint_every=0"), tmp_path)
+    payload = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert math.isfinite(payload["metrics"]["train/loss_critic"])
+    assert float(payload["loss"][stat]) > 0  # the normaliser saw the value targets
