@@ -87,12 +87,9 @@ class Game:
         self.anchors, self.spawn_offsets = team_formation(tables, cfg.team_spawn_spacing, self.n)
         self.timer: PhaseTimer | None = None
         self._starts = self._start_tables()
-        # Flat lookup of the clear spawn voxels, for the capped evader spawn of the early stages.
-        self._grid_shape = torch.tensor(tables.shape, device=self.device)
-        self._grid_strides = torch.tensor([tables.shape[1] * tables.shape[2], tables.shape[2], 1],
-                                          device=self.device)
+        # Flat lookup of the clear spawn voxels, for the capped evader spawn.
         self._spawn_grid = torch.zeros(math.prod(tables.shape), dtype=torch.bool, device=self.device)
-        self._spawn_grid[(tables.spawn_voxels * self._grid_strides).sum(-1)] = True
+        self._spawn_grid[tables.flat_voxel(tables.voxel_centre(tables.spawn_voxels))[0]] = True
         self.set_stage(cfg.stage)
 
     def set_stage(self, stage: int) -> None:
@@ -128,20 +125,20 @@ class Game:
         yaw = ((torch.rand(num, 1, generator=gen, device=dev) * 2.0 - 1.0) * math.pi).expand(num, n).clone()
         min_gap = max(self.cfg.evader_spawn_min_distance, 2.0 * self.capture_radius, 2.0 * t.voxel_size)
         tries = t.voxel_centre(cand[torch.randint(len(cand), (num, SPAWN_TRIES), generator=gen, device=dev)])
-        evader = self._pick_spawn(tries, pos, torch.cdist(tries, pos).amin(-1) >= min_gap)
+        gap = torch.cdist(tries, pos).amin(-1)  # [num, tries]: to the nearest pursuer
+        evader = self._pick_spawn(tries, gap, gap >= min_gap)
         if self.cfg.evader_spawn_max_distance is not None:
             # Candidates drawn in the cube around the team, not map-wide: a 60 m ball holds ~1 % of
             # the free space, which 32 map-wide tries would miss most of the time. A sub-env
             # without a hit keeps its map-wide draw.
             max_gap = max(float(self.cfg.evader_spawn_max_distance), min_gap)
             cube = (torch.rand(num, SPAWN_TRIES, 3, generator=gen, device=dev) * 2.0 - 1.0) * max_gap
-            voxel = ((anchor.unsqueeze(-2) + cube) / t.voxel_size).floor().long()
-            inside = ((voxel >= 0) & (voxel < self._grid_shape)).all(-1)
-            flat = (voxel.clamp(min=0).minimum(self._grid_shape - 1) * self._grid_strides).sum(-1)
-            near = t.voxel_centre(voxel)  # spawns sit at voxel centres, as the map-wide draw's do
+            points = anchor.unsqueeze(-2) + cube
+            flat, inside = t.flat_voxel(points)
+            near = t.voxel_centre(t.voxel_of(points))  # spawns sit at voxel centres, as map-wide ones do
             gap = torch.cdist(near, pos).amin(-1)
             ok = (gap >= min_gap) & (gap <= max_gap) & inside & self._spawn_grid[flat]
-            evader = torch.where(ok.any(-1, keepdim=True), self._pick_spawn(near, pos, ok), evader)
+            evader = torch.where(ok.any(-1, keepdim=True), self._pick_spawn(near, gap, ok), evader)
         heading = dyn.unit(torch.randn(num, 3, generator=gen, device=dev))
         alive = torch.ones(num, n, dtype=torch.bool, device=dev)
         visible = self.sensing.line_of_sight(pos, evader.unsqueeze(-2).expand_as(pos))
@@ -172,9 +169,9 @@ class Game:
         )
 
     @staticmethod
-    def _pick_spawn(tries: torch.Tensor, pos: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
-        """The first acceptable try [num, 3]; the one farthest from the team where none is."""
-        gap = torch.cdist(tries, pos).amin(-1)
+    def _pick_spawn(tries: torch.Tensor, gap: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+        """The first acceptable try [num, 3]; the one farthest from the team (largest ``gap``)
+        where none is."""
         pick = torch.where(ok.any(-1), ok.to(torch.int8).argmax(-1), gap.argmax(-1))
         return tries.gather(-2, pick.view(-1, 1, 1).expand(-1, 1, 3)).squeeze(-2)
 

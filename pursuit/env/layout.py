@@ -79,9 +79,9 @@ def indices(block_names) -> list[int]:
 
 def masked_slice(block_names, name: str) -> slice | None:
     """Where block ``name`` sits in the observation the named blocks make (None if absent)."""
-    pos = 0
+    wanted, pos = set(block_names), 0
     for b in OBS_LAYOUT:
-        if b.name in set(block_names):
+        if b.name in wanted:
             if b.name == name:
                 return slice(pos, pos + b.size)
             pos += b.size
