@@ -1,6 +1,6 @@
 """Learning benchmark: OURS-LITE on Stage 1 of the full Stage-5 map, against wall time.
 
-    .venv/bin/python benchmarks/learning.py [--minutes 30] [extra pursuit-train overrides ...]
+    .venv/bin/python benchmarks/learning.py [--minutes 30] [--keep DIR] [extra pursuit-train overrides ...]
 
 Trains with the default settings (plus any overrides) for a wall-clock budget, then prints the
 success rate against frames and wall time. "success" is the training success rate over the
@@ -39,6 +39,8 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=30.0)
     parser.add_argument("--rows", type=int, default=20, help="rows of the printed curve")
     parser.add_argument("--eval-episodes", type=int, default=200, help="evaluation episodes per policy")
+    parser.add_argument("--keep", type=Path, default=None,
+                        help="write the run (checkpoints, csv logs) here instead of a temporary folder")
     parser.add_argument("overrides", nargs="*", help="pursuit-train overrides, e.g. train.num_envs=64")
     args = parser.parse_args()
     overrides = [
@@ -49,7 +51,7 @@ def main() -> None:
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
         cfg = compose("config", overrides=overrides)
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
+        out = args.keep if args.keep is not None else Path(tmp)
         train(cfg, out)
         recent, batch, elapsed = (read(out, n) for n in
                                   ("curriculum/recent_success", "episode/success", "time/elapsed_s"))

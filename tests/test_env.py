@@ -309,3 +309,31 @@ def test_capped_evader_spawn_stays_within_the_cap():
     assert (anywhere.state.dist.amin(-1) > cap).float().mean() > 0.5  # map-wide: median ~145 m
     with pytest.raises(EnvConfigError, match="evader_spawn_max_distance"):
         make_env(2, evader_spawn_max_distance=-5.0)
+
+
+@pytest.mark.parametrize("mode", ["inside", "entry"])
+def test_shield_event_inside_every_step_or_entry_only(mode):
+    """A pursuer held 2 m from a wall, taken clear, and brought back: with `inside` every step near
+    the wall is a shield event (and a lambda_col penalty); with `entry` only the first of each stay."""
+    env = make_env(1, shield_event=mode, evader_speed=0.0)
+    env.set_seed(0)
+    td = env.reset()
+    occ = env.voxel_map.occupancy
+    assert occ[1, 10, 2] and not occ[1, 9, 2]  # a wall face at y = 60 m, free space in front of it
+    near = torch.tensor([9.0, 58.0, 15.0])
+    clear = env.state.pos[0, 0].clone()
+    events, penalties = [], []
+    for where in (near, near, near, clear, near, near):
+        pos = env.state.pos.clone()
+        pos[0, 0] = where
+        env.state.pos = pos
+        td["agents", "action"] = torch.zeros(1, 4, 4)
+        out = env.step(td)
+        nxt = out["next"]
+        assert not nxt["done"].any()
+        events.append(bool(nxt["agents", "info", "shield"][0, 0]))
+        penalties.append(float(nxt["agents", "info", "r_col"][0, 0]))
+        td = env.step_mdp(out)
+    expected = [True, True, True, False, True, True] if mode == "inside" else [True, False, False, False, True, False]
+    assert events == expected
+    assert penalties == [-env.config.reward.lambda_col * e for e in expected]

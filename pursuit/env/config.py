@@ -58,6 +58,10 @@ class EnvConfig:
     crash_terminates: bool = True
     team_crash_distance: float = 2.0
     shield_distance: float = 3.0
+    # When the shield counts as an event (1_shield of SPEC §6): "inside", every step a pursuer is
+    # within shield_distance of an obstacle; "entry", only the step it comes within it (SPEC §2's
+    # "triggers the shield"). docs/environment.md has the measured effect on learning.
+    shield_event: str = "inside"
     frontier_period: int = 50  # steps between frontier goal reassignments
     memory_horizon: int = 100  # steps a sighting keeps a pursuer in tracking mode
     # Project choices of the env helper (docs/environment.md explains each):
@@ -94,6 +98,7 @@ _CHOICES = {
     "evader_policy": ("repulsive", "geodesic", "random"),
     "guidance": ("geodesic", "euclidean"),
     "credit": ("cgca", "no_gate"),
+    "shield_event": ("inside", "entry"),
 }
 
 

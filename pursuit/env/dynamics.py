@@ -85,6 +85,7 @@ def pursuer_events(
     *,
     team_crash_distance: float,
     shield_distance: float,
+    was_in_shield: torch.Tensor | None = None,
     impact_speed_scale: float = 8.0,
 ) -> dict[str, torch.Tensor]:
     """Crash and shield flags [E, N] of the alive pursuers at their new positions.
@@ -92,20 +93,24 @@ def pursuer_events(
     obstacle_hit: inside an occupied voxel or outside the world. team_hit: closer than
     ``team_crash_distance`` to another alive pursuer. shield: nearest obstacle (LiDAR minimum, m)
     under ``shield_distance`` without an obstacle hit (project choice: a hit is not also a shield
-    event). impact: kappa = speed / 8 m/s at a crash."""
+    event). in_shield: that proximity, whatever the last step was; with ``was_in_shield`` (the last
+    step's in_shield) the shield event is only its onset (``shield_event: entry``). impact: kappa =
+    speed / 8 m/s at a crash."""
     obstacle_hit = alive & tables.blocked(pos)
     gap = torch.cdist(pos, pos)
     n = pos.shape[-2]
     others = ~torch.eye(n, dtype=torch.bool, device=pos.device)
     close = (gap < team_crash_distance) & others & alive.unsqueeze(-1) & alive.unsqueeze(-2)
     team_hit = close.any(-1)
-    shield = alive & ~obstacle_hit & (lidar_min_m < shield_distance)
+    in_shield = alive & ~obstacle_hit & (lidar_min_m < shield_distance)
+    shield = in_shield if was_in_shield is None else in_shield & ~was_in_shield
     crash = obstacle_hit | team_hit
     impact = crash.to(pos.dtype) * vel.norm(dim=-1) / impact_speed_scale
     return {
         "obstacle_hit": obstacle_hit,
         "team_hit": team_hit,
         "shield": shield,
+        "in_shield": in_shield,
         "crash": crash,
         "impact": impact,
     }

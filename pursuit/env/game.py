@@ -163,6 +163,9 @@ class Game:
             explored=explored,
             explored_ratio=explored_ratio,
             step=torch.zeros(num, dtype=torch.int32, device=dev),
+            # Spawn voxels are clear and a voxel centre is 3 m from its faces, so no pursuer starts
+            # within the default shield distance; with a larger one the first step is an entry.
+            in_shield=torch.zeros(num, n, dtype=torch.bool, device=dev),
             crashed_ever=torch.zeros(num, dtype=torch.bool, device=dev),
             episode_return=torch.zeros(num, device=dev),
             batch_size=[num],
@@ -303,6 +306,7 @@ class Game:
                 lidar.amin(-1) * cfg.lidar_range,
                 team_crash_distance=cfg.team_crash_distance,
                 shield_distance=cfg.shield_distance,
+                was_in_shield=s.in_shield if cfg.shield_event == "entry" else None,
             )
             dist, capture = dyn.capture_flags(pos, ev_pos, alive0, self.capture_radius)
             crash = ev["crash"]
@@ -343,6 +347,7 @@ class Game:
                 explored=explored,
                 explored_ratio=ratio,
                 step=step,
+                in_shield=ev["in_shield"],
                 crashed_ever=s.crashed_ever | crash.any(-1),
                 episode_return=s.episode_return,
                 batch_size=s.batch_size,

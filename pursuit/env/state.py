@@ -33,6 +33,7 @@ class GameState:
     explored: torch.Tensor  # int64 [E, W] bit-packed explored cells (see tables.py)
     explored_ratio: torch.Tensor  # [E] explored share of the free voxels (updated when `explored` changes)
     step: torch.Tensor  # int32 [E] steps taken in this episode
+    in_shield: torch.Tensor  # bool [E, N] within the shield distance of an obstacle at the last step
     crashed_ever: torch.Tensor  # bool [E] a crash happened this episode (clean success needs none)
     episode_return: torch.Tensor  # [E] sum of the team reward (mean over alive pursuers)
 
