@@ -88,3 +88,25 @@ class Curriculum:
         self._frames_total = int(state["frames_total"])
         self.recent = deque((bool(s) for s in state["recent"]), maxlen=self.window)
         self.promotions = [(int(f), int(s)) for f, s in state["promotions"]]
+
+
+def uncut_episodes(data, steps_before: int, steps_between_resets: float, max_steps: int) -> torch.Tensor:
+    """Which episodes that ended in a batch ``[E, T]`` the window may count, as a mask over its
+    steps: those that started early enough to finish before the next reset of every sub-env.
+
+    A periodic checkpoint restarts every episode (see pursuit.train), which cuts the running ones.
+    Long episodes are cut more often than short ones, so counting every episode that *finished*
+    overstates short outcomes (captures, crashes) against timeouts. An episode that started at
+    least ``max_steps`` before the next reset finishes whatever its outcome, so counting only
+    those is unbiased. ``steps_before``: steps since the last reset before this batch;
+    ``steps_between_resets``: steps from that reset to the next (inf without periodic resets).
+    Where resets come more often than ``max_steps`` no episode qualifies, and every ended one
+    counts (the bias cannot be avoided then).
+    """
+    done = data.get(("next", "done")).squeeze(-1)
+    if steps_between_resets < max_steps:
+        return done
+    length = data.get(("next", "info", "episode_steps")).squeeze(-1)
+    step = steps_before + torch.arange(1, done.shape[-1] + 1, device=done.device)  # steps since reset
+    started = step - length
+    return done & (started + max_steps <= steps_between_resets)

@@ -36,7 +36,7 @@ from pursuit import checkpoint as ckpt
 from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_stage, signature
 from pursuit.cli_args import is_pursuit_error
 from pursuit.config import validate
-from pursuit.curriculum import Curriculum
+from pursuit.curriculum import Curriculum, uncut_episodes
 from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -123,6 +123,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     run_start = time.perf_counter()
     deadline = run_start + 60.0 * cfg.train.time_limit_min if cfg.train.time_limit_min else None
     iteration_start = time.perf_counter()
+    reset_iteration = iteration  # the envs start fresh here, and after every periodic checkpoint
+    every = cfg.train.checkpoint_every
     for data in collector:
         collect_time = time.perf_counter() - iteration_start
         iteration += 1
@@ -157,8 +159,14 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         collector.update_policy_weights_()
         update_time = time.perf_counter() - update_start
 
-        # Curriculum and metrics
-        episodes, success = episode_metrics(data)
+        # Curriculum and metrics. The window counts only episodes no periodic reset could cut
+        # (curriculum.uncut_episodes); the logged episode/* metrics are over every ended one.
+        episodes, _ = episode_metrics(data)
+        next_reset = (reset_iteration // every + 1) * every if every > 0 else float("inf")
+        uncut = uncut_episodes(data, (iteration - 1 - reset_iteration) * cfg.train.rollout_steps,
+                               (next_reset - reset_iteration) * cfg.train.rollout_steps, cfg.env.max_steps)
+        success = data.get(("next", "info", "success")).squeeze(-1)[uncut]
+        episodes["episode/uncut_count"] = float(uncut.sum())
         promoted = curriculum.record(success, data.numel())
         if promoted:
             set_stage(env, curriculum.stage)
@@ -215,6 +223,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
             )
             if not last:
                 collector.reset()
+                reset_iteration = iteration
         if out_of_time:
             print(f"pursuit-train: time limit of {cfg.train.time_limit_min} min reached at {frames} frames",
                   file=sys.stderr)

@@ -140,3 +140,33 @@ def test_curriculum_state_round_trip():
     restored = Curriculum(1, 5, window=3, stage_frames=50)
     restored.load_state_dict(cur.state_dict())
     assert restored.state_dict() == cur.state_dict() and restored.stage == 2
+
+
+def _ended(done_rows, length_rows, success_rows):
+    """A batch [E, T] holding the env's root entries uncut_episodes reads."""
+    from tensordict import TensorDict
+
+    done = torch.tensor(done_rows, dtype=torch.bool).unsqueeze(-1)
+    return TensorDict({"next": {"done": done, "info": {
+        "episode_steps": torch.tensor(length_rows).unsqueeze(-1),
+        "success": torch.tensor(success_rows, dtype=torch.bool).unsqueeze(-1)}}}, batch_size=done.shape[:2])
+
+
+def test_uncut_episodes_counts_only_episodes_no_reset_could_cut():
+    from pursuit.curriculum import uncut_episodes
+
+    # 4-step batch, 10 steps since the last reset before it, resets 20 steps apart, max 8 steps:
+    # an episode counts if it started at step <= 12 (12 + 8 <= 20). Row 0 ends at step 11 after 11
+    # steps (start 0: counts); row 1 ends at step 13 after 1 step (start 12: counts) and at step 14
+    # after 1 step (start 13: cut-prone, not counted); row 2 ends at step 12 after 2 steps (start
+    # 10: counts); row 3 never ends.
+    data = _ended([[1, 0, 0, 0], [0, 0, 1, 1], [0, 1, 0, 0], [0, 0, 0, 0]],
+                  [[11, 0, 0, 0], [0, 0, 1, 1], [0, 2, 0, 0], [0, 0, 0, 0]],
+                  [[1, 0, 0, 0], [0, 0, 0, 1], [0, 1, 0, 0], [0, 0, 0, 0]])
+    mask = uncut_episodes(data, steps_before=10, steps_between_resets=20, max_steps=8)
+    assert mask.tolist() == [[True, False, False, False], [False, False, True, False],
+                             [False, True, False, False], [False] * 4]
+    # Without periodic resets every ended episode counts; with resets closer than max_steps, too.
+    done = data["next", "done"].squeeze(-1)
+    assert torch.equal(uncut_episodes(data, 10, float("inf"), 8), done)
+    assert torch.equal(uncut_episodes(data, 10, 6, 8), done)

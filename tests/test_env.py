@@ -334,6 +334,7 @@ def test_shield_event_inside_every_step_or_entry_only(mode):
         events.append(bool(nxt["agents", "info", "shield"][0, 0]))
         penalties.append(float(nxt["agents", "info", "r_col"][0, 0]))
         td = env.step_mdp(out)
-    expected = [True, True, True, False, True, True] if mode == "inside" else [True, False, False, False, True, False]
+    inside, entry = [True, True, True, False, True, True], [True, False, False, False, True, False]
+    expected = inside if mode == "inside" else entry
     assert events == expected
     assert penalties == [-env.config.reward.lambda_col * e for e in expected]
