@@ -338,3 +338,33 @@ def test_shield_event_inside_every_step_or_entry_only(mode):
     expected = inside if mode == "inside" else entry
     assert events == expected
     assert penalties == [-env.config.reward.lambda_col * e for e in expected]
+
+
+def test_explore_bonus_pays_each_pursuer_its_own_coverage():
+    """Only pursuer 0 moves: every growth of the team's explored ratio is its own, so it earns
+    lambda_explore times that growth and the hovering teammates earn nothing."""
+    m, planner, sensing = _shared("tiny")
+    env = PursuitEnv({"map": "tiny", "visibility_range": 12.0, "explore_period": 1, "evader_speed": 0.0,
+                      "reward": {"lambda_explore": 2.0}}, num_envs=1, voxel_map=m, planner=planner,
+                     sensing=sensing)
+    env.set_seed(0)
+    td = env.reset()
+    grown = 0
+    for _ in range(60):
+        before = env.state.explored_ratio.clone()
+        action = torch.zeros(1, 4, 4)
+        action[0, 0, 0] = 1.0  # pursuer 0 flies straight ahead
+        td["agents", "action"] = action
+        out = env.step(td)
+        bonus = out["next", "agents", "info", "r_explore"][0, :, 0]
+        growth = float(env.state.explored_ratio[0] - before[0])
+        assert bonus[0].item() == pytest.approx(2.0 * growth, abs=1e-6)
+        assert torch.equal(bonus[1:], torch.zeros(3))
+        grown += growth > 0
+        td = env.step_mdp(out)
+    assert grown >= 2
+    off = make_env(1, evader_speed=0.0)  # lambda_explore = 0: SPEC's reward, no such term
+    off.set_seed(0)
+    td = off.reset()
+    td["agents", "action"] = torch.ones(1, 4, 4)
+    assert not off.step(td)["next", "agents", "info", "r_explore"].any()

@@ -266,6 +266,7 @@ class Game:
         for the sub-envs whose mask grew."""
         t, period = self.tables, self.cfg.explore_period
         if period == 1:
+            due = torch.arange(s.explored.shape[0], device=pos.device)
             explored = frontier.mark_explored(t, s.explored, pos, alive)
         else:
             due = (step % period == 0).nonzero().squeeze(-1)
@@ -276,7 +277,15 @@ class Game:
         ratio = s.explored_ratio
         if grew.numel():
             ratio = ratio.index_copy(0, grew, t.explored_ratio(explored[grew]))
-        return explored, ratio
+        gain = None
+        if self.cfg.reward.lambda_explore:
+            # Each pursuer's own addition to the mask as it was (overlaps count for each of them).
+            gain = torch.zeros_like(s.dist)
+            if due.numel():
+                own = s.explored[due].unsqueeze(-2) | t.cover_words(pos[due])
+                added = t.explored_ratio(own) - s.explored_ratio[due].unsqueeze(-1)
+                gain = gain.index_copy(0, due, added * alive[due])
+        return explored, ratio, gain
 
     def step(self, s: GameState, action: torch.Tensor, gen: torch.Generator):
         """Advance every sub-env one step. Returns (new state, lidar, guidance, events dict)."""
@@ -315,7 +324,7 @@ class Game:
             since = torch.where(visible, 0, (s.since_seen + 1).clamp(max=NEVER_SEEN))
         with self._phase("guidance"):
             step = s.step + 1
-            explored, ratio = self._explore(s, pos, alive0, step)
+            explored, ratio, explore_gain = self._explore(s, pos, alive0, step)
             goal_cell = s.goal_cell
             due = frontier.goals_due(
                 t, pos, alive, goal_cell, step, period=cfg.frontier_period, reach=cfg.frontier_reach_distance
@@ -368,6 +377,7 @@ class Game:
                 ev["team_hit"],
                 ev["shield"],
                 ev["impact"],
+                explore_gain,
                 dt=cfg.dt,
                 capture_radius=self.capture_radius,
                 weights=cfg.reward,

@@ -20,7 +20,7 @@ DIR_ZERO = 80.0  # g_dir falls linearly to 0 here
 CONTRIB_RANGE = 60.0  # hard gate of the capture share and of participation / laziness
 CLOSING_THRESHOLD = 0.5  # m/s of closing speed that counts as participating
 
-TERMS = ("dir", "cap", "qual", "col", "imp", "lazy")
+TERMS = ("dir", "cap", "qual", "col", "imp", "lazy", "explore")
 
 
 def direction_gate(distance: torch.Tensor) -> torch.Tensor:
@@ -69,6 +69,7 @@ def pursuit_reward(
     team_hit: torch.Tensor,
     shield: torch.Tensor,
     impact: torch.Tensor,
+    explore_gain: torch.Tensor | None = None,
     *,
     dt: float,
     capture_radius: float,
@@ -84,6 +85,8 @@ def pursuit_reward(
         quality: capture quality q in [0, 1], [...] (used only where ``capture``).
         obstacle_hit, team_hit, shield: event flags, bool [..., N].
         impact: kappa_i = impact speed / 8 m/s on a crash, else 0, [..., N].
+        explore_gain: explored-space ratio pursuer i's own coverage added this step, [..., N]
+            (the opt-in ``lambda_explore`` term, not SPEC §6; None: zero).
         credit: "cgca" or "no_gate" (LOCAL-NO-GATE: g_dir = 1, c_hat = 1/N_t, rho = 1).
 
     Returns:
@@ -125,6 +128,7 @@ def pursuit_reward(
         * (obstacle_hit.to(dist.dtype) + team_hit.to(dist.dtype) + shield.to(dist.dtype)),
         "r_imp": -w.lambda_imp * impact,
         "r_lazy": -w.lambda_lazy * lazy.to(dist.dtype),
+        "r_explore": w.lambda_explore * explore_gain if explore_gain is not None else torch.zeros_like(dist),
     }
     # Pursuers not alive at the start of the step earn nothing (they are frozen wrecks).
     terms = {k: v * alive_f for k, v in terms.items()}
@@ -139,6 +143,7 @@ _WEIGHT_ROLES = {
     "lambda_col": "per obstacle hit, teammate hit or shield event",
     "lambda_imp": "per unit of impact speed / 8 m/s at a crash",
     "lambda_lazy": "within 60 m and not closing",
+    "lambda_explore": "not SPEC §6, off by default: per unit of explored ratio a pursuer's coverage adds",
     "alpha_p": "contribution: proximity exp(-d / d0)",
     "alpha_v": "contribution: closing speed (m/s, positive part)",
     "alpha_r": "contribution: inside the capture radius",
