@@ -125,6 +125,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     iteration_start = time.perf_counter()
     reset_iteration = iteration  # the envs start fresh here, and after every periodic checkpoint
     every = cfg.train.checkpoint_every
+    period_outcomes: list[torch.Tensor] = []  # success flags of this period's uncut episodes
     for data in collector:
         collect_time = time.perf_counter() - iteration_start
         iteration += 1
@@ -159,14 +160,20 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         collector.update_policy_weights_()
         update_time = time.perf_counter() - update_start
 
-        # Curriculum and metrics. The window counts only episodes no periodic reset could cut
-        # (curriculum.uncut_episodes); the logged episode/* metrics are over every ended one.
+        # Curriculum and metrics. The window gets only episodes no periodic reset could cut
+        # (curriculum.uncut_episodes), and a period's all at once at its end: fed as they end,
+        # the short ones of a period would come first. The episode/* metrics are over every ended one.
         episodes, _ = episode_metrics(data)
         next_reset = (reset_iteration // every + 1) * every if every > 0 else float("inf")
+        period_steps = (next_reset - reset_iteration) * cfg.train.rollout_steps
         uncut = uncut_episodes(data, (iteration - 1 - reset_iteration) * cfg.train.rollout_steps,
-                               (next_reset - reset_iteration) * cfg.train.rollout_steps, cfg.env.max_steps)
-        success = data.get(("next", "info", "success")).squeeze(-1)[uncut]
+                               period_steps, cfg.env.max_steps)
+        period_outcomes.append(data.get(("next", "info", "success")).squeeze(-1)[uncut])
         episodes["episode/uncut_count"] = float(uncut.sum())
+        period_over = every <= 0 or iteration == next_reset or period_steps < cfg.env.max_steps
+        success = torch.cat(period_outcomes) if period_over else period_outcomes[0][:0]
+        if period_over:
+            period_outcomes.clear()
         promoted = curriculum.record(success, data.numel())
         if promoted:
             set_stage(env, curriculum.stage)

@@ -163,3 +163,19 @@ def test_value_normalisers_train_and_update_their_statistics(tmp_path, norm, sta
     payload = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
     assert math.isfinite(payload["metrics"]["train/loss_critic"])
     assert float(payload["loss"][stat]) > 0  # the normaliser saw the value targets
+
+
+def test_curriculum_window_gets_a_periods_uncut_episodes_at_its_end(tmp_path):
+    """Periods of 4 x 8 = 32 steps, 10-step episodes: a sub-env's episodes that start by step 22
+    end within the period, at least 3 per sub-env, so the window gains at least 24 outcomes at
+    iteration 4, and none in the middle of the next period (iterations 5-6: each sub-env's first
+    episode has ended by then), where they would be the short ones first."""
+    cfg = make_cfg("env.max_steps=10", "train.rollout_steps=8", "train.checkpoint_every=4",
+                   "train.total_frames=384", "train.keep_checkpoints=5", "train.curriculum.window=1000",
+                   "train.curriculum.final_stage=1")
+    train(cfg, tmp_path)
+    at_4 = load_checkpoint(tmp_path / "checkpoints" / "iter_0000004.pt")["curriculum"]["recent"]
+    at_6 = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert at_6["iteration"] == 6
+    assert len(at_4) >= 24
+    assert at_6["curriculum"]["recent"] == at_4
