@@ -114,3 +114,16 @@ def test_defaults_validate_and_schema_defaults_follow_the_env_config():
     from pursuit.env.config import EnvConfig
 
     assert cfg.env.max_steps == EnvConfig().max_steps and cfg.env.map == EnvConfig().map
+
+
+def test_explore_experiment_is_config_only_and_leaves_the_spec_reward_default():
+    from hydra import compose, initialize_config_dir
+
+    from pursuit.train import CONF_DIR
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        plain = compose("config")
+        explore = compose("config", overrides=["+experiment=explore"])
+    assert plain.env.reward.lambda_explore == 0.0 and plain.env.shield_event == "inside"
+    assert explore.env.reward.lambda_explore == 10.0 and explore.env.shield_event == "entry"
+    assert explore.baseline.name == plain.baseline.name == "ours_lite"
