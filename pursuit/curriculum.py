@@ -110,3 +110,15 @@ def uncut_episodes(data, steps_before: int, steps_between_resets: float, max_ste
     step = steps_before + torch.arange(1, done.shape[-1] + 1, device=done.device)  # steps since reset
     started = step - length
     return done & (started + max_steps <= steps_between_resets)
+
+
+def in_sub_env_order(outcomes: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+    """A period's outcomes, ordered by sub-env index (stable: a sub-env's episodes in time order).
+
+    ``outcomes``: per batch, (flags, sub-env index of each). Where a period ends more episodes than
+    the window holds, the window keeps the last ones; in end-time order those would be the long
+    episodes (early crashes dropped first), in sub-env order the choice is independent of outcome.
+    """
+    flags = torch.cat([f for f, _ in outcomes])
+    envs = torch.cat([e for _, e in outcomes])
+    return flags[torch.sort(envs, stable=True).indices]

@@ -36,7 +36,7 @@ from pursuit import checkpoint as ckpt
 from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_stage, signature
 from pursuit.cli_args import is_pursuit_error
 from pursuit.config import validate
-from pursuit.curriculum import Curriculum, uncut_episodes
+from pursuit.curriculum import Curriculum, in_sub_env_order, uncut_episodes
 from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -125,7 +125,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     iteration_start = time.perf_counter()
     reset_iteration = iteration  # the envs start fresh here, and after every periodic checkpoint
     every = cfg.train.checkpoint_every
-    period_outcomes: list[torch.Tensor] = []  # success flags of this period's uncut episodes
+    period_outcomes: list = []  # (success flags, sub-env indices) of this period's uncut episodes
     for data in collector:
         collect_time = time.perf_counter() - iteration_start
         iteration += 1
@@ -168,10 +168,11 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         period_steps = (next_reset - reset_iteration) * cfg.train.rollout_steps
         uncut = uncut_episodes(data, (iteration - 1 - reset_iteration) * cfg.train.rollout_steps,
                                period_steps, cfg.env.max_steps)
-        period_outcomes.append(data.get(("next", "info", "success")).squeeze(-1)[uncut])
+        period_outcomes.append((data.get(("next", "info", "success")).squeeze(-1)[uncut],
+                                uncut.nonzero()[:, 0]))
         episodes["episode/uncut_count"] = float(uncut.sum())
         period_over = every <= 0 or iteration == next_reset or period_steps < cfg.env.max_steps
-        success = torch.cat(period_outcomes) if period_over else period_outcomes[0][:0]
+        success = in_sub_env_order(period_outcomes) if period_over else period_outcomes[0][0][:0]
         if period_over:
             period_outcomes.clear()
         promoted = curriculum.record(success, data.numel())

@@ -170,3 +170,12 @@ def test_uncut_episodes_counts_only_episodes_no_reset_could_cut():
     done = data["next", "done"].squeeze(-1)
     assert torch.equal(uncut_episodes(data, 10, float("inf"), 8), done)
     assert torch.equal(uncut_episodes(data, 10, 6, 8), done)
+
+
+def test_a_periods_outcomes_enter_the_window_in_sub_env_order():
+    from pursuit.curriculum import in_sub_env_order
+
+    # batch 1: env 2 ended (success), env 0 ended (fail); batch 2: env 0 (success), env 1 (fail)
+    outcomes = [(torch.tensor([False, True]), torch.tensor([0, 2])),
+                (torch.tensor([True, False]), torch.tensor([0, 1]))]
+    assert in_sub_env_order(outcomes).tolist() == [False, True, False, True]
