@@ -46,7 +46,7 @@ def _time_env(env, steps: int, warmup: int, device) -> float:
 
 
 def _phase_split(env, steps: int, device) -> tuple[dict, float]:
-    from pursuit.env.game import PhaseTimer
+    from pursuit.env.phase_timer import PhaseTimer
 
     env.game.timer = PhaseTimer(device)
     td = env.reset()

@@ -24,11 +24,22 @@ def or_reduce(x: torch.Tensor, dim: int) -> torch.Tensor:
     return x[0]
 
 
+def cover_rows(tables: MapTables, pos: torch.Tensor, alive: torch.Tensor) -> torch.Tensor:
+    """Coverage words [E, N, W] of each pursuer's voxel (zero for pursuers not alive)."""
+    rows = tables.cover_words(pos)
+    return torch.where(alive.unsqueeze(-1), rows, torch.zeros_like(rows))
+
+
 def mark_explored(tables: MapTables, explored: torch.Tensor, pos: torch.Tensor, alive: torch.Tensor):
     """Explored words [E, W] with every cell within range of an alive pursuer's voxel added."""
-    rows = tables.cover_words(pos)  # [E, N, W]
-    rows = torch.where(alive.unsqueeze(-1), rows, torch.zeros_like(rows))
-    return explored | or_reduce(rows, -2)
+    return explored | or_reduce(cover_rows(tables, pos, alive), -2)
+
+
+def own_coverage_gain(tables: MapTables, explored: torch.Tensor, ratio: torch.Tensor,
+                      rows: torch.Tensor) -> torch.Tensor:
+    """Explored ratio [E, N] that each pursuer's coverage ``rows`` [E, N, W] alone adds to the masks
+    ``explored`` [E, W] of ratio ``ratio`` [E] (overlaps count for each pursuer that adds them)."""
+    return tables.explored_ratio(explored.unsqueeze(-2) | rows) - ratio.unsqueeze(-1)
 
 
 def goals_due(tables: MapTables, pos, alive, goal_cell, step, *, period: int, reach: float) -> torch.Tensor:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
 
 import torch
 import torch.nn.functional as F
@@ -19,33 +18,13 @@ from pursuit.env import dynamics as dyn
 from pursuit.env import frontier
 from pursuit.env.config import EnvConfig
 from pursuit.env.observation import ObsScales, build_observation, build_state, tracking_mode
+from pursuit.env.phase_timer import PhaseTimer
 from pursuit.env.reward import CONTRIB_RANGE, capture_quality, largest_angular_gap, pursuit_reward
 from pursuit.env.state import GameState
 from pursuit.env.tables import MapTables
 
 NEVER_SEEN = 1 << 30  # since_seen of a pursuer that has no sighting yet
 SPAWN_TRIES = 32  # evader spawn candidates drawn per sub-env (batched rejection sampling)
-PHASES = ("dynamics", "sensing", "guidance", "reward", "observation")
-
-
-class PhaseTimer:
-    """Accumulates wall time per step phase (for the benchmark's time split); off by default."""
-
-    def __init__(self, device):
-        self.sync = torch.device(device).type == "cuda"
-        self.totals = dict.fromkeys(PHASES, 0.0)
-
-    @contextlib.contextmanager
-    def phase(self, name):
-        if self.sync:
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        yield
-        if self.sync:
-            torch.cuda.synchronize()
-        self.totals[name] += time.perf_counter() - start
-
-
 _NULL = contextlib.nullcontext()
 
 
@@ -265,26 +244,17 @@ class Game:
         under a metre per step against 60 m of range and 18 m cells; ratios are recounted only
         for the sub-envs whose mask grew."""
         t, period = self.tables, self.cfg.explore_period
-        if period == 1:
-            due = torch.arange(s.explored.shape[0], device=pos.device)
-            explored = frontier.mark_explored(t, s.explored, pos, alive)
-        else:
-            due = (step % period == 0).nonzero().squeeze(-1)
-            explored = s.explored.index_copy(
-                0, due, frontier.mark_explored(t, s.explored[due], pos[due], alive[due])
-            )
+        due = (step % period == 0).nonzero().squeeze(-1)
+        rows = frontier.cover_rows(t, pos[due], alive[due])
+        explored = s.explored.index_copy(0, due, s.explored[due] | frontier.or_reduce(rows, -2))
         grew = (explored != s.explored).any(-1).nonzero().squeeze(-1)
         ratio = s.explored_ratio
         if grew.numel():
             ratio = ratio.index_copy(0, grew, t.explored_ratio(explored[grew]))
         gain = None
-        if self.cfg.reward.lambda_explore:
-            # Each pursuer's own addition to the mask as it was (overlaps count for each of them).
-            gain = torch.zeros_like(s.dist)
-            if due.numel():
-                own = s.explored[due].unsqueeze(-2) | t.cover_words(pos[due])
-                added = t.explored_ratio(own) - s.explored_ratio[due].unsqueeze(-1)
-                gain = gain.index_copy(0, due, added * alive[due])
+        if self.cfg.reward.lambda_explore:  # the opt-in exploration bonus (not SPEC §6)
+            own = frontier.own_coverage_gain(t, s.explored[due], s.explored_ratio[due], rows)
+            gain = torch.zeros_like(s.dist).index_copy(0, due, own)
         return explored, ratio, gain
 
     def step(self, s: GameState, action: torch.Tensor, gen: torch.Generator):
