@@ -122,3 +122,37 @@ def in_sub_env_order(outcomes: list[tuple[torch.Tensor, torch.Tensor]]) -> torch
     flags = torch.cat([f for f, _ in outcomes])
     envs = torch.cat([e for _, e in outcomes])
     return flags[torch.sort(envs, stable=True).indices]
+
+
+class PeriodOutcomes:
+    """What the curriculum window gets from each batch: the outcomes of the episodes no periodic
+    reset could cut (``uncut_episodes``), a checkpoint period's all at once when it ends (fed as
+    they end, its short episodes would come first), in sub-env order (``in_sub_env_order``).
+
+    ``checkpoint_every``: iterations between periodic resets (0: none); ``start``: the iteration
+    at which the envs were last reset (the run's start or its resume point).
+    """
+
+    def __init__(self, checkpoint_every: int, rollout_steps: int, max_steps: int, start: int = 0):
+        self.every, self.rollout_steps, self.max_steps = checkpoint_every, rollout_steps, max_steps
+        self.restart(start)
+
+    def restart(self, iteration: int) -> None:
+        """The envs were reset after ``iteration``: a new period starts."""
+        self.reset_iteration = iteration
+        self.pending: list[tuple[torch.Tensor, torch.Tensor]] = []
+
+    def add(self, data, iteration: int) -> tuple[torch.Tensor, int]:
+        """Take batch ``iteration`` ``[E, T]``; returns the success flags to record now (empty
+        until the period ends) and how many of its episodes were uncut."""
+        every, start = self.every, self.reset_iteration
+        next_reset = (start // every + 1) * every if every > 0 else float("inf")
+        period_steps = (next_reset - start) * self.rollout_steps
+        uncut = uncut_episodes(data, (iteration - 1 - start) * self.rollout_steps, period_steps,
+                               self.max_steps)
+        self.pending.append((data.get(("next", "info", "success")).squeeze(-1)[uncut], uncut.nonzero()[:, 0]))
+        if every > 0 and iteration != next_reset and period_steps >= self.max_steps:
+            return self.pending[0][0][:0], int(uncut.sum())
+        flags = in_sub_env_order(self.pending)
+        self.pending = []
+        return flags, int(uncut.sum())

@@ -52,11 +52,11 @@ def _flatten(tree: dict, prefix: str = "") -> dict:
     return flat
 
 
-def episode_metrics(data) -> tuple[dict[str, float], torch.Tensor]:
+def episode_metrics(data) -> dict[str, float]:
     """Per-episode metrics of the episodes that ended in a collected batch ``[E, T]``.
 
-    Reads the env's root ``("next", "info", ...)`` entries at done steps. Returns the metrics (nan
-    when no episode ended) and the success flags of the ended episodes (for the curriculum).
+    Reads the env's root ``("next", "info", ...)`` entries at done steps; nan when no episode
+    ended. (The curriculum window takes its own outcomes: ``curriculum.PeriodOutcomes``.)
     """
     done = data.get(("next", "done")).squeeze(-1)
     info = data.get(("next", "info"))[done]
@@ -73,9 +73,7 @@ def episode_metrics(data) -> tuple[dict[str, float], torch.Tensor]:
     if explored is not None:
         metrics["episode/explored_ratio"] = _mean(explored[done]) if bool(done.any()) else math.nan
         metrics["env/explored_ratio"] = _mean(explored)
-    no_flags = torch.zeros(0, dtype=torch.bool)
-    success = info.get("success").reshape(-1) if "success" in info.keys() else no_flags
-    return metrics, success
+    return metrics
 
 
 def reward_term_metrics(data) -> dict[str, float]:

@@ -36,7 +36,7 @@ from pursuit import checkpoint as ckpt
 from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_stage, signature
 from pursuit.cli_args import is_pursuit_error
 from pursuit.config import validate
-from pursuit.curriculum import Curriculum, in_sub_env_order, uncut_episodes
+from pursuit.curriculum import Curriculum, PeriodOutcomes
 from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -123,9 +123,9 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     run_start = time.perf_counter()
     deadline = run_start + 60.0 * cfg.train.time_limit_min if cfg.train.time_limit_min else None
     iteration_start = time.perf_counter()
-    reset_iteration = iteration  # the envs start fresh here, and after every periodic checkpoint
-    every = cfg.train.checkpoint_every
-    period_outcomes: list = []  # (success flags, sub-env indices) of this period's uncut episodes
+    # The window's feed: uncut episodes only, a checkpoint period's at its end (curriculum.py).
+    window_feed = PeriodOutcomes(cfg.train.checkpoint_every, cfg.train.rollout_steps, cfg.env.max_steps,
+                                 start=iteration)
     for data in collector:
         collect_time = time.perf_counter() - iteration_start
         iteration += 1
@@ -160,21 +160,10 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         collector.update_policy_weights_()
         update_time = time.perf_counter() - update_start
 
-        # Curriculum and metrics. The window gets only episodes no periodic reset could cut
-        # (curriculum.uncut_episodes), and a period's all at once at its end: fed as they end,
-        # the short ones of a period would come first. The episode/* metrics are over every ended one.
-        episodes, _ = episode_metrics(data)
-        next_reset = (reset_iteration // every + 1) * every if every > 0 else float("inf")
-        period_steps = (next_reset - reset_iteration) * cfg.train.rollout_steps
-        uncut = uncut_episodes(data, (iteration - 1 - reset_iteration) * cfg.train.rollout_steps,
-                               period_steps, cfg.env.max_steps)
-        period_outcomes.append((data.get(("next", "info", "success")).squeeze(-1)[uncut],
-                                uncut.nonzero()[:, 0]))
-        episodes["episode/uncut_count"] = float(uncut.sum())
-        period_over = every <= 0 or iteration == next_reset or period_steps < cfg.env.max_steps
-        success = in_sub_env_order(period_outcomes) if period_over else period_outcomes[0][0][:0]
-        if period_over:
-            period_outcomes.clear()
+        # Curriculum and metrics; the episode/* metrics are over every episode that ended.
+        episodes = episode_metrics(data)
+        success, uncut_count = window_feed.add(data, iteration)
+        episodes["episode/uncut_count"] = float(uncut_count)
         promoted = curriculum.record(success, data.numel())
         if promoted:
             set_stage(env, curriculum.stage)
@@ -231,7 +220,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
             )
             if not last:
                 collector.reset()
-                reset_iteration = iteration
+                window_feed.restart(iteration)
         if out_of_time:
             print(f"pursuit-train: time limit of {cfg.train.time_limit_min} min reached at {frames} frames",
                   file=sys.stderr)
