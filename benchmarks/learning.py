@@ -2,9 +2,11 @@
 
     .venv/bin/python benchmarks/learning.py [--minutes 30] [--keep DIR] [extra pursuit-train overrides ...]
 
-Trains with the default settings (plus any overrides) for a wall-clock budget, then prints the
-success rate against frames and wall time. "success" is the training success rate over the
-curriculum's window of recent episodes (the last 200 by default), so it is a stochastic policy's.
+Trains with the default settings (plus any overrides) for a wall-clock budget, or until
+``train.total_frames`` (50 M by default, more than 30 minutes here; an lr schedule runs over it,
+so ``+experiment=explore`` sets its own), then prints the success rate against frames and wall
+time. "success" is the training success rate over the curriculum's window of recent episodes (the
+last 200 by default), so it is a stochastic policy's.
 Then the final checkpoint is evaluated as SPEC §9 evaluates (no gate, one episode in each of
 ``--eval-episodes`` sub-envs, outside the training budget), with greedy actions and with sampled
 ones (the training policy's), and for reference the untrained policy (the run's initial weights).
@@ -47,7 +49,7 @@ def main() -> None:
     overrides = [
         "baseline=ours_lite", "logger=csv", "env.map=stage5", "train.curriculum.start_stage=1",
         "train.curriculum.final_stage=1", f"train.time_limit_min={args.minutes}",
-        "train.total_frames=1000000000", "train.progress=false", *args.overrides,
+        "train.progress=false", *args.overrides,
     ]
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
         cfg = compose("config", overrides=overrides)

@@ -9,6 +9,10 @@ with 4 adversaries (the trained group; the single prey holds still), with the sa
 rollout steps, epochs, minibatch and network size. Frames are env steps of the whole batch in
 both. The first iteration of each is warm-up and is not counted. SPEC §10 target: ratio >= 1.0,
 and <= 4 GiB resident at default settings. Needs the `bench` extra (vmas).
+
+``--ippo-reference`` also times the recipe's IPPO flavour (``centralised=False``, ``IPPOLoss``):
+its critic, like ours, runs once per agent, 4x the rows of the MAPPO critic's one per frame, so
+the pair separates the loop's speed from the critic's size (no target).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
-from torchrl.objectives import MAPPOLoss, ValueEstimators
+from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
 
 from pursuit.train import CONF_DIR, train
 
@@ -59,8 +63,9 @@ def ours(args) -> float:
     return len(rates) / sum(1.0 / r for r in rates), split  # frames-weighted mean: equal frames per batch
 
 
-def reference(args) -> float:
-    """torchrl's multi-agent PPO recipe, MAPPO flavour, on VMAS simple_tag (4 adversaries)."""
+def reference(args, centralised: bool = True) -> float:
+    """torchrl's multi-agent PPO recipe on VMAS simple_tag (4 adversaries): MAPPO (centralised
+    critic, the target's reference) or, with ``centralised=False``, the recipe's IPPO flavour."""
     from torchrl.envs.libs.vmas import VmasEnv
 
     torch.manual_seed(0)
@@ -85,7 +90,7 @@ def reference(args) -> float:
     prey = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 2, device=obs.device),
                             in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
     critic = TensorDictModule(
-        MultiAgentMLP(obs_dim, 1, n_agents, centralized=True, share_params=True, num_cells=cells,
+        MultiAgentMLP(obs_dim, 1, n_agents, centralized=centralised, share_params=True, num_cells=cells,
                       activation_class=nn.Tanh, device=args.device),
         in_keys=[(group, "observation")], out_keys=[(group, "state_value")],
     )
@@ -95,7 +100,8 @@ def reference(args) -> float:
                           auto_register_policy_transforms=False)
     buffer = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch, device=args.device),
                           sampler=SamplerWithoutReplacement(), batch_size=args.minibatch)
-    loss_module = MAPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=0.01)
+    loss_class = MAPPOLoss if centralised else IPPOLoss
+    loss_module = loss_class(actor, critic, clip_epsilon=0.2, entropy_coeff=0.01)
     loss_module.set_keys(reward=(group, "reward"), action=(group, "action"),
                          sample_log_prob=(group, "action_log_prob"), value=(group, "state_value"))
     loss_module.make_value_estimator(ValueEstimators.MAGAE, gamma=0.99, lmbda=0.95)
@@ -143,29 +149,34 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=defaults.train.threads)
     parser.add_argument("--rounds", type=int, default=3, help="alternating reference/ours rounds")
+    parser.add_argument("--ippo-reference", action="store_true",
+                        help="also time the recipe's IPPO flavour (per-agent critic, no target)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"settings: {args.num_envs} sub-envs x {args.rollout_steps} steps = "
           f"{args.num_envs * args.rollout_steps} frames/batch, {args.epochs} epochs, "
           f"minibatch {args.minibatch}, "
           f"{args.cells}x2 MLPs, device {args.device}, {args.threads} thread(s)", flush=True)
-    # Rounds alternate the two loops, so a change in the machine's load hits both alike; each
-    # round's ratio is printed, and the summary is the median over rounds.
-    ratios = []
+    # Rounds alternate the loops, so a change in the machine's load hits them alike; the summary
+    # is each round's ratio and their median.
+    loops = {"torchrl MAPPO recipe, VMAS simple_tag (4 adversaries)": lambda: reference(args)}
+    if args.ippo_reference:
+        loops["the same recipe, IPPO flavour (per-agent critic)"] = lambda: reference(args, centralised=False)
+    loops[f"pursuit-train ({args.baseline}, map {args.map})"] = lambda: ours(args)
+    rates = {name: [] for name in loops}
     for r in range(args.rounds):
-        ref, ref_split = reference(args)
-        print(f"round {r + 1}: torchrl MAPPO recipe, VMAS simple_tag (4 adversaries): {ref:8.0f} frames/s  "
-              f"(collect {ref_split['collect_s']:.2f} s + update {ref_split['update_s']:.2f} s per batch)",
-              flush=True)
-        torch.set_num_threads(args.threads)
-        mine, split = ours(args)
-        print(f"round {r + 1}: pursuit-train ({args.baseline}, map {args.map}): {mine:8.0f} frames/s  "
-              f"(collect {split['collect_s']:.2f} s + update {split['update_s']:.2f} s per batch); "
-              f"ratio {mine / ref:.2f}", flush=True)
-        ratios.append(mine / ref)
+        for name, loop in loops.items():
+            torch.set_num_threads(args.threads)
+            rate, split = loop()
+            rates[name].append(rate)
+            print(f"round {r + 1}: {name}: {rate:8.0f} frames/s  (collect {split['collect_s']:.2f} s + "
+                  f"update {split['update_s']:.2f} s per batch)", flush=True)
+    *references, (_, mine) = rates.items()
+    for (name, ref), target in zip(references, ("(target >= 1.0)", "(no target)")):
+        ratios = [m / f for m, f in zip(mine, ref)]
+        print(f"ratio ours / {name}: {' / '.join(f'{x:.2f}' for x in ratios)}, "
+              f"median of {len(ratios)} round(s) {statistics.median(ratios):.2f}  {target}")
     rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-    median = statistics.median(ratios)
-    print(f"ratio ours / reference, median of {args.rounds} round(s): {median:.2f}  (target >= 1.0)")
     print(f"peak resident memory of this process: {rss_gib:.2f} GiB  (target <= 4 GiB)")
     sys.stdout.flush()
 

@@ -127,3 +127,5 @@ def test_explore_experiment_is_config_only_and_leaves_the_spec_reward_default():
     assert plain.env.reward.lambda_explore == 0.0 and plain.env.shield_event == "inside"
     assert explore.env.reward.lambda_explore == 10.0 and explore.env.shield_event == "entry"
     assert explore.baseline.name == plain.baseline.name == "ours_lite"
+    assert plain.train.lr_schedule == "constant"
+    assert (explore.train.lr_schedule, explore.train.total_frames) == ("linear", 14_000_000)
