@@ -5,7 +5,7 @@
 # within 3 m. The learning rate decays linearly to 0.1 of its start over 14 M frames, about what
 # 30 minutes on this 2-core CPU trains (benchmarks/learning.py); set train.total_frames to your
 # budget. Measured on Stage 1 (docs/training.md), 30 minutes on 2 cores: greedy success
-# 0.765-0.900 over 4 seeds (mean 0.835), against 0.445-0.615 with SPEC's reward.
+# 0.765-0.900 over 8 seeds (mean 0.846; >= 0.8 on 7 of 8), against 0.445-0.615 with SPEC's reward.
 env:
   shield_event: entry
   reward:
