@@ -30,9 +30,14 @@ def cover_rows(tables: MapTables, pos: torch.Tensor, alive: torch.Tensor) -> tor
     return torch.where(alive.unsqueeze(-1), rows, torch.zeros_like(rows))
 
 
+def add_coverage(explored: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+    """Explored words [E, W] with the pursuers' coverage ``rows`` [E, N, W] (``cover_rows``) added."""
+    return explored | or_reduce(rows, -2)
+
+
 def mark_explored(tables: MapTables, explored: torch.Tensor, pos: torch.Tensor, alive: torch.Tensor):
     """Explored words [E, W] with every cell within range of an alive pursuer's voxel added."""
-    return explored | or_reduce(cover_rows(tables, pos, alive), -2)
+    return add_coverage(explored, cover_rows(tables, pos, alive))
 
 
 def own_coverage_gain(tables: MapTables, explored: torch.Tensor, ratio: torch.Tensor,

@@ -246,7 +246,7 @@ class Game:
         t, period = self.tables, self.cfg.explore_period
         due = (step % period == 0).nonzero().squeeze(-1)
         rows = frontier.cover_rows(t, pos[due], alive[due])
-        explored = s.explored.index_copy(0, due, s.explored[due] | frontier.or_reduce(rows, -2))
+        explored = s.explored.index_copy(0, due, frontier.add_coverage(s.explored[due], rows))
         grew = (explored != s.explored).any(-1).nonzero().squeeze(-1)
         ratio = s.explored_ratio
         if grew.numel():
