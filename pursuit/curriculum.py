@@ -138,20 +138,21 @@ class PeriodOutcomes:
         self.restart(start)
 
     def restart(self, iteration: int) -> None:
-        """The envs were reset after ``iteration``: a new period starts."""
+        """The envs were reset after ``iteration``: a new period starts, and ends at the next
+        multiple of ``checkpoint_every``."""
         self.reset_iteration = iteration
+        every = self.every
+        self.next_reset = (iteration // every + 1) * every if every > 0 else float("inf")
+        self.period_steps = (self.next_reset - iteration) * self.rollout_steps
         self.pending: list[tuple[torch.Tensor, torch.Tensor]] = []
 
     def add(self, data, iteration: int) -> tuple[torch.Tensor, int]:
         """Take batch ``iteration`` ``[E, T]``; returns the success flags to record now (empty
         until the period ends) and how many of its episodes were uncut."""
-        every, start = self.every, self.reset_iteration
-        next_reset = (start // every + 1) * every if every > 0 else float("inf")
-        period_steps = (next_reset - start) * self.rollout_steps
-        uncut = uncut_episodes(data, (iteration - 1 - start) * self.rollout_steps, period_steps,
-                               self.max_steps)
+        uncut = uncut_episodes(data, (iteration - 1 - self.reset_iteration) * self.rollout_steps,
+                               self.period_steps, self.max_steps)
         self.pending.append((data.get(("next", "info", "success")).squeeze(-1)[uncut], uncut.nonzero()[:, 0]))
-        if every > 0 and iteration != next_reset and period_steps >= self.max_steps:
+        if self.every > 0 and iteration != self.next_reset and self.period_steps >= self.max_steps:
             return self.pending[0][0][:0], int(uncut.sum())
         flags = in_sub_env_order(self.pending)
         self.pending = []
