@@ -11,6 +11,11 @@ defaults:
 
 seed: 0
 device: cpu
+env:
+  reward:
+    # The coverage term of every learned baseline's training reward (docs/spec.md §6, a project
+    # choice): the same weight for all, so comparisons stay factorised. 0 is the paper's equation.
+    lambda_explore: 10.0
 logger:
   group: ${baseline.name}  # runs are grouped by baseline ...
   name: ${baseline.name}_s${seed}  # ... and named by baseline and seed

@@ -31,13 +31,15 @@ def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> Transfo
     The gate and the mask read the 83-D layout, so they come before anything that reshapes the
     observation: training adds ``VisibilityGate`` (tau of the env's stage; the curriculum moves
     it), then ``ObservationMask`` keeps the baseline's blocks, and a GRU policy gets ``InitTracker``
-    and its recurrent-state primer. No ``RewardSum``: the env reports the team's episode return
+    and its recurrent-state primer. In training the env also withholds sightings from the guidance
+    while the gate is closed (`PursuitEnv(training_gate=True)`). No ``RewardSum``: the env reports
+    the team's episode return
     (SPEC §6) in ``("info", "episode_return")``, and a transform per step costs ~0.5 ms at 128 envs.
     """
     from pursuit.env import PursuitEnv  # the env and transforms are imported late: heavy, and
     from pursuit.transforms import ObservationMask, VisibilityGate  # not needed to validate a config
 
-    base = PursuitEnv(cfg.env, num_envs=num_envs, device=device)
+    base = PursuitEnv(cfg.env, num_envs=num_envs, device=device, training_gate=training)
     transforms = []
     if training:
         transforms.append(VisibilityGate(base.gate_tau))

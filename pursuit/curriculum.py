@@ -36,6 +36,7 @@ class Curriculum:
         self.frames_in_stage = 0
         self.recent: deque[bool] = deque(maxlen=window)
         self.promotions: list[tuple[int, int]] = []  # (total frames at promotion, new stage)
+        self.promotion_reasons: list[str] = []  # "success" or "frame budget", one per promotion
         self._frames_total = 0
 
     @classmethod
@@ -71,6 +72,7 @@ class Curriculum:
         self.frames_in_stage = 0
         self.recent.clear()
         self.promotions.append((self._frames_total, self.stage))
+        self.promotion_reasons.append("success" if succeeded else "frame budget")
         return True
 
     def state_dict(self) -> dict:
@@ -80,6 +82,7 @@ class Curriculum:
             "frames_total": self._frames_total,
             "recent": list(self.recent),
             "promotions": [list(p) for p in self.promotions],
+            "promotion_reasons": list(self.promotion_reasons),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -88,6 +91,8 @@ class Curriculum:
         self._frames_total = int(state["frames_total"])
         self.recent = deque((bool(s) for s in state["recent"]), maxlen=self.window)
         self.promotions = [(int(f), int(s)) for f, s in state["promotions"]]
+        unknown = ["unknown"] * len(self.promotions)  # checkpoints from before reasons were kept
+        self.promotion_reasons = [str(r) for r in state.get("promotion_reasons", unknown)]
 
 
 def uncut_episodes(data, steps_before: int, steps_between_resets: float, max_steps: int) -> torch.Tensor:

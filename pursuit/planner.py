@@ -20,10 +20,21 @@ from pathlib import Path
 import torch
 
 from pursuit import cache
-from pursuit.planner_tables import CODE_ARRIVED, CODE_UNREACHABLE, DIST_BITS, DIST_MAX_Q, build_tables
+from pursuit.planner_tables import (
+    CODE_ARRIVED,
+    CODE_UNREACHABLE,
+    DIST_BITS,
+    DIST_MAX_Q,
+    build_tables,
+    edge_allowed,
+)
 from pursuit.world import NEIGHBOUR_OFFSETS, VoxelMap
 
-CACHE_FORMAT = 1  # bump when the file layout changes: old files are then ignored, not misread
+# Per metre: how hard `direction` pulls a point back onto its hop's centre line. An offset decays as
+# exp(-gain x distance flown), so 1/m leaves 5 % of it after 3 m (half a voxel); a step of 0.8 m at
+# full speed times the gain stays under 1, so the pull never overshoots the line.
+CENTRING_GAIN = 1.0
+CACHE_FORMAT = 2  # bump when the file layout changes: old files are then ignored, not misread
 
 
 class PlannerInputError(ValueError):
@@ -44,11 +55,12 @@ class Planner:
         "goal_col",
         "rep_edge",
         "hop_lut",
+        "arrived_lut",
         "valid_lut",
         "dist_lut",
         "inf_lut",
-        "near_lut",
-        "near3_lut",
+        "step_bit_lut",
+        "step_bits",
         "ones3",
         "flat_strides",
     )
@@ -161,22 +173,32 @@ class Planner:
         code = (entry >> DIST_BITS) & 31
         offsets = torch.zeros(32, 3)
         offsets[: len(NEIGHBOUR_OFFSETS)] = NEIGHBOUR_OFFSETS.float()
-        # Indexed by code: the first leg aims at the next voxel's centre, held relative to the start
-        # voxel's corner; reachable codes scale the leg by 1, "unreachable" by 0.
-        self._hop_lut = (offsets + 0.5) * self.voxel_size
+        # Indexed by code: the unit vector of the hop (zero for "arrived" and "unreachable"), and
+        # whether the code is "arrived" or reachable at all.
+        self._hop_lut = offsets / offsets.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        self._arrived_lut = (torch.arange(32) == CODE_ARRIVED).float()
         self._valid_lut = (torch.arange(32) <= CODE_ARRIVED).float()
         reachable = code <= CODE_ARRIVED
         self._dist_lut = torch.where(reachable, (entry & DIST_MAX_Q).float() * self.distance_step_m, 0.0)
         self._inf_lut = torch.where(reachable, 0.0, math.inf)
-        # near[clamp(flat(b) - flat(a)) + reach + 1] is 1 where b is a or one of its 26 neighbours.
-        # Inside the padded cube a flat difference names the offset uniquely, so one gather from a
-        # small (L2-resident) table replaces a Chebyshev test on [B, 3].
+        # One step: step_bit[clamp(flat(b) - flat(a)) + reach + 1] is the bit k (0..26, lexicographic
+        # offsets, 13 = no move) of b's offset from a, or 31 when b is not a or a neighbour. Inside the
+        # padded cube a flat difference names the offset uniquely. step_bits[flat(a)] has bit k set
+        # where offset k from a is a graph edge (no corner cutting; `edge_allowed`), so
+        # (step_bits[a] >> step_bit[b - a]) & 1 says "b is a or one edge from a" in two gathers.
         self._near_reach = side * side + side + 1
-        near = torch.zeros(2 * self._near_reach + 3)
+        step_bit = torch.full((2 * self._near_reach + 3,), 31, dtype=torch.int32)
         steps = torch.tensor([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)])
-        near[(steps[:, 0] * side + steps[:, 1]) * side + steps[:, 2] + self._near_reach + 1] = 1.0
-        self._near_lut = near
-        self._near3_lut = near[:, None].expand(-1, 3).contiguous()
+        at = (steps[:, 0] * side + steps[:, 1]) * side + steps[:, 2] + self._near_reach + 1
+        step_bit[at] = torch.arange(27, dtype=torch.int32)
+        self._step_bit_lut = step_bit
+        component = self.voxel_map.largest_free_component()
+        allowed = edge_allowed(component)
+        bits = torch.zeros(self.shape, dtype=torch.int32)
+        for k, o in enumerate(steps.tolist()):
+            ok = allowed.get(tuple(o), torch.ones(self.shape, dtype=torch.bool))
+            bits |= ok.to(torch.int32) << k
+        self._step_bits = cube(torch.where(component, bits, 1 << 13), 1 << 13)
         self._ones3 = torch.ones(3)
         self._flat_strides = torch.tensor([side * side, side, 1.0])
         assert code[CODE_UNREACHABLE << DIST_BITS] == CODE_UNREACHABLE
@@ -220,24 +242,38 @@ class Planner:
         index = self._slot_row.index_select(0, src_flat) + self._goal_col.index_select(0, dst_flat)
         return self._table.index_select(0, index.clamp_(max=self._table.numel() - 1)).to(torch.int32)
 
-    def _near(self, src_flat: torch.Tensor, dst_flat: torch.Tensor, lut: torch.Tensor) -> torch.Tensor:
+    def _near(self, src_flat: torch.Tensor, dst_flat: torch.Tensor) -> torch.Tensor:
+        """float [B]: 1 where dst's voxel is src's or one graph edge from it, else 0."""
         reach = self._near_reach
-        return lut.index_select(0, (dst_flat - src_flat).clamp_(-reach - 1, reach + 1).add_(reach + 1))
+        diff = (dst_flat - src_flat).clamp_(-reach - 1, reach + 1).add_(reach + 1)
+        bit = self._step_bit_lut.index_select(0, diff)
+        return self._step_bits.index_select(0, src_flat).bitwise_right_shift_(bit).bitwise_and_(1).float()
 
     def direction(self, src: torch.Tensor, dst: torch.Tensor) -> torch.Tensor:
         """Unit world-frame vector [..., 3] of the first leg of a shortest path from src to dst.
 
-        The leg aims at the centre of the next voxel on the path (project choice: it also pulls a
-        point that sits off its voxel's centre back onto the path). Within one step of dst's voxel
-        it aims straight at dst. Zeros where unreachable or src == dst.
+        The leg follows the hop from src's voxel v to the next voxel n on the path, pulled back onto
+        the path's centre line (project choice): unit(h + CENTRING_GAIN * e), with h the hop's unit
+        vector and e = centre of v - src, less its part along h once src is past the centre. A
+        point off the centre line returns to it within a few metres instead of cutting the next
+        turn, so a walk along `direction` keeps about half a voxel from obstacles (tested).
+        When dst's voxel is v or one graph edge from it (or v is the representative of dst's
+        block) it aims straight at dst. Zeros where unreachable or src == dst.
         """
         src, dst, shape = self._points(src, dst)
         src_voxel, src_flat = self._cells(src)
         _, dst_flat = self._cells(dst)
         code = self._entry(src_flat, dst_flat).bitwise_right_shift_(DIST_BITS).bitwise_and_(31)
         # Arithmetic blends, not torch.where: where and [B, 1] broadcasts cost 5-10x more on CPU.
-        hop_centre = self._hop_lut.index_select(0, code).add_(src_voxel, alpha=self.voxel_size)
-        leg = torch.lerp(hop_centre, dst, self._near(src_flat, dst_flat, self._near3_lut)).sub_(src)
+        hop = self._hop_lut.index_select(0, code)
+        off = src_voxel.add_(0.5).mul_(self.voxel_size).sub_(src)  # centre of v - src
+        # Past v's centre only the part across the hop pulls; before it the whole offset does, so a
+        # point entering v heads for the centre first instead of for the hop line's backward
+        # extension, which leaves the box of the hop.
+        along = ((off * hop) @ self._ones3).clamp_(max=0.0)
+        follow = off.sub_(hop * along.unsqueeze(-1)).mul_(CENTRING_GAIN).add_(hop)
+        near = self._near(src_flat, dst_flat).add_(self._arrived_lut.index_select(0, code)).clamp_(max=1.0)
+        leg = torch.lerp(follow, dst - src, near.unsqueeze(-1))
         length_sq = (leg * leg) @ self._ones3
         scale = self._valid_lut.index_select(0, code).mul_(length_sq.clamp_min_(1e-18).rsqrt_())
         return (leg * scale.unsqueeze(-1)).reshape(*shape, 3)
@@ -271,7 +307,7 @@ class Planner:
             low = torch.maximum(torch.maximum(d1 - e1, d2 - e2), straight)
             estimate = torch.minimum(d1 + e1, d2 + e2).add_(low).mul_(0.5)
         # Within one step the direct edge is the shortest path (edges are straight segments).
-        estimate = torch.lerp(estimate, straight, self._near(src_flat, dst_flat, self._near_lut))
+        estimate = torch.lerp(estimate, straight, self._near(src_flat, dst_flat))
         return estimate.add_(self._inf_lut.index_select(0, entry)).reshape(shape)
 
     def euclidean_direction(self, src: torch.Tensor, dst: torch.Tensor) -> torch.Tensor:

@@ -70,6 +70,28 @@ def block_representatives(component: torch.Tensor) -> tuple[torch.Tensor, torch.
     return rep_flat, goal_of_block
 
 
+def edge_allowed(free: torch.Tensor) -> dict[tuple[int, int, int], torch.Tensor]:
+    """For every diagonal offset o that some edge of the map may not take: bool [X, Y, Z], True
+    where the edge (v, v + o) is a graph edge (project choice, no corner cutting): every voxel of
+    the box spanned by v and v + o is free. From a voxel centre the segment to a neighbour's centre
+    then stays inside that box and at least half a voxel from every voxel outside it, so a pursuer
+    flying it keeps the shield distance (below half a voxel). Face steps are always edges."""
+    X, Y, Z = free.shape
+    padded = torch.nn.functional.pad(free[None, None].float(), (1, 1, 1, 1, 1, 1))[0, 0] > 0
+    out = {}
+    for o in NEIGHBOUR_OFFSETS.tolist():
+        if sum(abs(c) for c in o) < 2:
+            continue
+        ok = torch.ones(X, Y, Z, dtype=torch.bool)
+        corners = [(a, b, c) for a in {0, o[0]} for b in {0, o[1]} for c in {0, o[2]}]
+        for d in corners:
+            if d == (0, 0, 0) or list(d) == o:
+                continue  # the ends: free by the wall of the sweep
+            ok &= padded[1 + d[0] : 1 + d[0] + X, 1 + d[1] : 1 + d[1] + Y, 1 + d[2] : 1 + d[2] + Z]
+        out[tuple(o)] = ok
+    return out
+
+
 class _SweepChunk:
     """Distance fields of a chunk of sources on the padded grid [X+2, Y+2, Z+2, goals]."""
 
@@ -81,6 +103,15 @@ class _SweepChunk:
         wall = torch.full((X + 2, Y + 2, Z + 2), self.inf, dtype=dtype)
         wall[1:-1, 1:-1, 1:-1] = torch.where(free, 0, self.inf).to(dtype)
         self.wall = wall[..., None]  # raised to inf by maximum(): occupied voxels never relax
+        # Per diagonal offset o, a penalty grid [X+2, Y+2, Z+2, 1] indexed by the edge's target v:
+        # inf where (v, v + o) is no edge, raised onto D[v + o] by maximum() before relaxing.
+        self.penalty = {}
+        for o, ok in edge_allowed(free).items():
+            if bool(ok[free].all()):
+                continue
+            pen = torch.zeros((X + 2, Y + 2, Z + 2), dtype=dtype)
+            pen[1:-1, 1:-1, 1:-1] = torch.where(ok, 0, self.inf).to(dtype)
+            self.penalty[o] = pen[..., None]
 
     def solve(self, sources: torch.Tensor) -> torch.Tensor:
         X, Y, Z = self.free.shape
@@ -109,36 +140,50 @@ class _SweepChunk:
         slab_shape = (view.shape[1] - 2, view.shape[2] - 2, view.shape[3])
         cand = torch.empty(slab_shape, dtype=self.dtype)
         tmp = torch.empty(slab_shape, dtype=self.dtype)
+        one = torch.empty(slab_shape, dtype=self.dtype)
         order = range(2, length + 1) if forward else range(length - 1, 0, -1)
         back = -1 if forward else 1
+        part = {-1: slice(None, -2), 0: slice(1, -1), 1: slice(2, None)}
+        # The offsets this sweep relaxes, in the moved frame (sweep axis first): their step along the
+        # sweep axis is `back`. Axis 0: 1 face, 4 edge, 4 corner steps; axis 1: (0, back, +-1) edges
+        # besides its face step; axis 2: its face step alone.
+        if axis == 0:
+            groups = ((w2, ((-1, 0), (1, 0), (0, -1), (0, 1))), (w3, ((-1, -1), (1, 1), (-1, 1), (1, -1))))
+        elif axis == 1:
+            groups = ((w2, ((0, -1), (0, 1))),)
+        else:
+            groups = ()
+        penalties = []
+        for w, members in groups:
+            pens = []
+            for d1, d2 in members:
+                o = [d1, d2]
+                o.insert(axis, back)  # the offset v -> u in the world frame
+                pen = self.penalty.get(tuple(o))
+                pens.append(None if pen is None else pen.movedim(axis, 0))
+            penalties.append((w, members, pens))
         for i in order:
             prev = view[i + back]  # the slab already relaxed in this sweep
             torch.add(prev[1:-1, 1:-1], w1, out=cand)
-            if axis == 0:
-                # 9 offsets with a step along the sweep axis: 1 face, 4 edge and 4 corner steps.
-                mn(prev[:-2, 1:-1], prev[2:, 1:-1], out=tmp)
-                mn(tmp, prev[1:-1, :-2], out=tmp)
-                mn(tmp, prev[1:-1, 2:], out=tmp)
-                tmp.add_(w2)
+            for w, members, pens in penalties:
+                for j, ((d1, d2), pen) in enumerate(zip(members, pens)):
+                    src = prev[part[d1], part[d2]]
+                    if pen is not None:
+                        torch.maximum(src, pen[i, 1:-1, 1:-1], out=one)
+                        src = one
+                    if j == 0:
+                        tmp.copy_(src)
+                    else:
+                        mn(tmp, src, out=tmp)
+                tmp.add_(w)
                 mn(cand, tmp, out=cand)
-                mn(prev[:-2, :-2], prev[2:, 2:], out=tmp)
-                mn(tmp, prev[:-2, 2:], out=tmp)
-                mn(tmp, prev[2:, :-2], out=tmp)
-                tmp.add_(w3)
-                mn(cand, tmp, out=cand)
-            elif axis == 1:
-                # The y sweep covers the offsets with no x step: (0, +-1, -1..1); its slab is [x, z].
-                mn(prev[1:-1, :-2], prev[1:-1, 2:], out=tmp)
-                tmp.add_(w2)
-                mn(cand, tmp, out=cand)
-            # The z sweep covers (0, 0, +-1) alone.
             torch.maximum(cand, wall[i, 1:-1, 1:-1], out=cand)
             target = view[i, 1:-1, 1:-1]
             mn(target, cand, out=target)
 
 
 def _next_hop_codes(
-    dist: torch.Tensor, rows: torch.Tensor, cells: torch.Tensor
+    dist: torch.Tensor, rows: torch.Tensor, cells: torch.Tensor, penalty: dict | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Next-hop codes and distances [len(rows), goals] of the component voxels, whose flat indices are
     `rows` in the padded grid of `dist` and `cells` in the unpadded grid.
@@ -146,7 +191,8 @@ def _next_hop_codes(
     The code k (into NEIGHBOUR_OFFSETS) names a neighbour n on a shortest path: slack
     D[n] + w_k - D[v] == 0, exact in integers. The minimum over k of the key slack * 32 + k (slack
     clamped to 1023, so the key fits int16) is the lowest such k; a source has no zero slack and
-    gets CODE_ARRIVED. One x-slab at a time keeps the operands in L2 cache, and these four
+    gets CODE_ARRIVED. ``penalty`` (`_SweepChunk.penalty`) keeps the codes off offsets that are no
+    edge at a voxel (no corner cutting). One x-slab at a time keeps the operands in L2 cache, and these four
     vectorised int16 ops per offset ran 4x faster than an eq/masked_fill argmin.
     """
     X, Y, Z = (s - 2 for s in dist.shape[:3])
@@ -156,13 +202,19 @@ def _next_hop_codes(
     less = [torch.empty((Y, Z, goals), dtype=dist.dtype) for _ in STEP_WEIGHTS]
     codes = [torch.tensor(k, dtype=dist.dtype) for k in range(len(NEIGHBOUR_OFFSETS))]
     steps = [(dx, dy, dz, abs(dx) + abs(dy) + abs(dz) - 1) for dx, dy, dz in NEIGHBOUR_OFFSETS.tolist()]
+    penalty = penalty or {}
+    pens = [penalty.get((dx, dy, dz)) for dx, dy, dz, _ in steps]
+    held = torch.empty((Y, Z, goals), dtype=dist.dtype)
     for i in range(1, X + 1):
         for length, w in enumerate(STEP_WEIGHTS):
             torch.sub(dist[i, 1:-1, 1:-1], w, out=less[length])
         best = keys[i - 1]
         best.fill_(32767)
         for k, (dx, dy, dz, length) in enumerate(steps):
-            torch.sub(dist[i + dx, 1 + dy : Y + 1 + dy, 1 + dz : Z + 1 + dz], less[length], out=slack)
+            there = dist[i + dx, 1 + dy : Y + 1 + dy, 1 + dz : Z + 1 + dz]
+            if pens[k] is not None:
+                there = torch.maximum(there, pens[k][i, 1:-1, 1:-1], out=held)
+            torch.sub(there, less[length], out=slack)
             slack.clamp_(0, 1023)
             torch.add(codes[k], slack, alpha=32, out=slack)
             torch.minimum(best, slack, out=best)
@@ -192,7 +244,7 @@ def build_tables(component: torch.Tensor, voxel_size: float) -> dict:
     def run(dtype):
         solver = _SweepChunk(component, dtype)
         first = solver.solve(reps[: min(BOUND_CHUNK, num_goals)])
-        first_codes, first_units = _next_hop_codes(first, rows, comp_flat)
+        first_codes, first_units = _next_hop_codes(first, rows, comp_flat, solver.penalty)
         if (first_units >= solver.inf).any():
             return None
         # Every distance is at most the graph diameter <= 2 x the eccentricity of any source. The
@@ -213,7 +265,7 @@ def build_tables(component: torch.Tensor, voxel_size: float) -> dict:
         def chunk(lo: int) -> bool:
             hi = min(lo + GOAL_CHUNK, num_goals)
             # The distance field is dropped once its codes and component rows are taken.
-            codes, units = _next_hop_codes(solver.solve(reps[lo:hi]), rows, comp_flat)
+            codes, units = _next_hop_codes(solver.solve(reps[lo:hi]), rows, comp_flat, solver.penalty)
             return pack(lo, codes, units)
 
         starts = list(range(min(BOUND_CHUNK, num_goals), num_goals, GOAL_CHUNK))
@@ -230,9 +282,13 @@ def build_tables(component: torch.Tensor, voxel_size: float) -> dict:
     )
     slot_of_voxel = torch.full((X * Y * Z,), -1, dtype=torch.long)
     slot_of_voxel[comp_flat] = torch.arange(num_slots)
-    rep_of_voxel = torch.where(goal_of_voxel >= 0, rep_flat[goal_of_voxel.clamp(min=0)], -1)
-    rep_xyz = torch.stack([rep_of_voxel // (Y * Z), rep_of_voxel // Z % Y, rep_of_voxel % Z], -1)
-    rep_edge_m = voxel_size * (rep_xyz - grid).abs().sum(-1).float().sqrt()
+    # e(v): the graph distance from v to its block's representative, read off the table. Without
+    # corner cutting two voxels of a block need not share an edge, so it can exceed one edge.
+    own_goal = goal_of_voxel.reshape(-1)[comp_flat]
+    own_entry = table_2d[torch.arange(num_slots), own_goal].to(torch.int32) & DIST_MAX_Q
+    rep_edge_m = torch.full((X * Y * Z,), math.inf)
+    rep_edge_m[comp_flat] = own_entry.float() * (step_units * unit_m)
+    rep_edge_m = rep_edge_m.reshape(X, Y, Z)
     return {
         "table": table,
         "step_m": step_units * unit_m,

@@ -167,6 +167,9 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         promoted = curriculum.record(success, data.numel())
         if promoted:
             set_stage(env, curriculum.stage)
+            minutes = (time.perf_counter() - run_start) / 60.0
+            bar.write(f"pursuit-train: stage {curriculum.stage} at {frames} frames ({minutes:.1f} min), "
+                      f"promoted by {curriculum.promotion_reasons[-1]}")
         iteration_time = time.perf_counter() - iteration_start
         losses = torch.stack(training_tds).float().mean()
         metrics = {

@@ -20,6 +20,9 @@ STAGES: dict[int, tuple[float, float, float | None]] = {
     5: (9.0, 8.0, 0.70),
 }
 
+# SPEC §7: the visibility gate opens at the latest after this many episode steps.
+GATE_TIMEOUT_STEPS = 1500
+
 
 @dataclass
 class RewardConfig:
@@ -61,10 +64,17 @@ class EnvConfig:
     credit: str = "cgca"  # cgca | no_gate
     crash_terminates: bool = True
     team_crash_distance: float = 2.0
-    shield_distance: float = 3.0
-    # When the shield counts as an event (1_shield of SPEC §6): "inside", every step a pursuer is
-    # within shield_distance of an obstacle; "entry", only the step it comes within it (SPEC §2's
-    # "triggers the shield"). docs/environment.md has the measured effect on learning.
+    # What a collision is (docs/environment.md, "Collisions"): "shield" (the paper's unified term:
+    # an obstacle hit, a teammate hit, or an exact clearance under shield_distance) or "voxel" (the
+    # earlier reading: only entering an occupied voxel or a teammate hit; the shield a penalty).
+    collision: str = "shield"
+    # m. Project choice by a geometric rule: half a voxel (a voxel centre beside a wall is 3.0 m
+    # from it) minus one step at full forward speed (8 m/s x 0.1 s), 3.0 - 0.8 = 2.2 m, so a
+    # pursuer on a voxel centre line beside a wall is a whole step away from a trigger.
+    shield_distance: float = 2.2
+    # With collision: voxel, when the shield counts as an event (1_shield of SPEC §6): "inside",
+    # every step a pursuer is within shield_distance (LiDAR minimum); "entry", only the onset.
+    # With collision: shield a trigger ends the pursuer's flight, so both read the same.
     shield_event: str = "inside"
     frontier_period: int = 50  # steps between frontier goal reassignments
     memory_horizon: int = 100  # steps a sighting keeps a pursuer in tracking mode
@@ -103,6 +113,7 @@ _CHOICES = {
     "guidance": ("geodesic", "euclidean"),
     "credit": ("cgca", "no_gate"),
     "shield_event": ("inside", "entry"),
+    "collision": ("shield", "voxel"),
 }
 
 
@@ -159,6 +170,8 @@ def _validate(cfg: EnvConfig) -> None:
         "memory_horizon",
         "explore_cell_voxels",
         "frontier_cell_voxels",
+        "shield_distance",
+        "team_crash_distance",
     )
     for key in positive:
         if not getattr(cfg, key) > 0:

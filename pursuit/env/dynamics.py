@@ -85,26 +85,38 @@ def pursuer_events(
     *,
     team_crash_distance: float,
     shield_distance: float,
+    collision: str = "shield",
     was_in_shield: torch.Tensor | None = None,
     impact_speed_scale: float = 8.0,
 ) -> dict[str, torch.Tensor]:
-    """Crash and shield flags [E, N] of the alive pursuers at their new positions.
+    """Collision and shield flags [E, N] of the alive pursuers at their new positions.
 
     obstacle_hit: inside an occupied voxel or outside the world. team_hit: closer than
-    ``team_crash_distance`` to another alive pursuer. shield: nearest obstacle (LiDAR minimum, m)
-    under ``shield_distance`` without an obstacle hit (project choice: a hit is not also a shield
-    event). in_shield: that proximity, whatever the last step was; with ``was_in_shield`` (the last
-    step's in_shield) the shield event is only its onset (``shield_event: entry``). impact: kappa =
-    speed / 8 m/s at a crash."""
+    ``team_crash_distance`` to another alive pursuer. The shield depends on ``collision``:
+
+    * ``"shield"`` (the paper's unified 1_col, the default): the pursuer's exact clearance
+      (`MapTables.clearance`) under ``shield_distance`` without an obstacle hit is a shield
+      trigger, and a trigger is a collision like the other two (``crash``).
+    * ``"voxel"`` (the earlier reading): only obstacle and team hits are collisions; the shield is a
+      penalty while the LiDAR minimum ``lidar_min_m`` is under ``shield_distance``, and with
+      ``was_in_shield`` (the last step's in_shield) only its onset counts (``shield_event: entry``).
+
+    A hit is never also a shield event (project choice). in_shield: the proximity, whatever the last
+    step was. impact: kappa = speed / 8 m/s at a collision."""
     obstacle_hit = alive & tables.blocked(pos)
     gap = torch.cdist(pos, pos)
     n = pos.shape[-2]
     others = ~torch.eye(n, dtype=torch.bool, device=pos.device)
     close = (gap < team_crash_distance) & others & alive.unsqueeze(-1) & alive.unsqueeze(-2)
     team_hit = close.any(-1)
-    in_shield = alive & ~obstacle_hit & (lidar_min_m < shield_distance)
-    shield = in_shield if was_in_shield is None else in_shield & ~was_in_shield
-    crash = obstacle_hit | team_hit
+    if collision == "shield":
+        in_shield = alive & ~obstacle_hit & (tables.clearance(pos) < shield_distance)
+        shield = in_shield
+        crash = obstacle_hit | team_hit | shield
+    else:
+        in_shield = alive & ~obstacle_hit & (lidar_min_m < shield_distance)
+        shield = in_shield if was_in_shield is None else in_shield & ~was_in_shield
+        crash = obstacle_hit | team_hit
     impact = crash.to(pos.dtype) * vel.norm(dim=-1) / impact_speed_scale
     return {
         "obstacle_hit": obstacle_hit,

@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from pursuit import cache as table_cache
 from pursuit.env import dynamics as dyn
 from pursuit.env import frontier
-from pursuit.env.config import EnvConfig
+from pursuit.env.config import GATE_TIMEOUT_STEPS, EnvConfig, EnvConfigError
 from pursuit.env.observation import ObsScales, build_observation, build_state, tracking_mode
 from pursuit.env.phase_timer import PhaseTimer
 from pursuit.env.reward import CONTRIB_RANGE, capture_quality, largest_angular_gap, pursuit_reward
@@ -65,6 +65,16 @@ class Game:
         self.max_speed = torch.tensor(cfg.max_speed, dtype=torch.float32, device=self.device)
         self.anchors, self.spawn_offsets = team_formation(tables, cfg.team_spawn_spacing, self.n)
         self.timer: PhaseTimer | None = None
+        if cfg.collision == "shield" and cfg.shield_distance >= tables.voxel_size:
+            # The exact clearance is capped at one voxel edge (MapTables.clearance).
+            raise EnvConfigError(
+                f"env.shield_distance={cfg.shield_distance} must be under the map's voxel edge "
+                f"({tables.voxel_size} m) with env.collision=shield"
+            )
+        # Training only (PursuitEnv(training_gate=True)): while a sub-env's visibility gate is closed
+        # its guidance ignores sightings (SPEC §7), as the gate transform zeroes the target blocks.
+        self.training_gate = False
+        self.gate_timeout_steps = GATE_TIMEOUT_STEPS
         self._starts = self._start_tables()
         # Flat lookup of the clear spawn voxels, for the capped evader spawn.
         self._spawn_grid = torch.zeros(math.prod(tables.shape), dtype=torch.bool, device=self.device)
@@ -196,11 +206,22 @@ class Game:
     def lidar(self, state: GameState) -> torch.Tensor:
         return self.sensing.lidar(state.pos, state.yaw)
 
+    def gate_closed(self, state: GameState) -> torch.Tensor | None:
+        """bool [E]: the training visibility gate withholds sightings (explored ratio <= tau and
+        fewer than `gate_timeout_steps` steps, the rule of `VisibilityGate`); None when no gate."""
+        if not self.training_gate or self.gate_tau is None:
+            return None
+        return (state.explored_ratio <= self.gate_tau) & (state.step < self.gate_timeout_steps)
+
     def goal(self, state: GameState) -> torch.Tensor:
-        """World goal [E, N, 3]: own last sighting while tracking, else the frontier goal (SPEC §5)."""
+        """World goal [E, N, 3]: own last sighting while tracking, else the frontier goal (SPEC §5).
+        Under a closed training gate every pursuer searches, as if it had never seen the evader."""
         frontier_goal = self.tables.goal_points[state.goal_cell]
-        tracking = tracking_mode(state, self.cfg.memory_horizon).unsqueeze(-1)
-        return torch.where(tracking, state.seen_pos, frontier_goal)
+        tracking = tracking_mode(state, self.cfg.memory_horizon)
+        closed = self.gate_closed(state)
+        if closed is not None:
+            tracking = tracking & ~closed.unsqueeze(-1)
+        return torch.where(tracking.unsqueeze(-1), state.seen_pos, frontier_goal)
 
     def guidance(self, state: GameState) -> torch.Tensor:
         """World-frame unit guidance [E, N, 3] toward the goal: geodesic first leg or straight line."""
@@ -285,6 +306,7 @@ class Game:
                 lidar.amin(-1) * cfg.lidar_range,
                 team_crash_distance=cfg.team_crash_distance,
                 shield_distance=cfg.shield_distance,
+                collision=cfg.collision,
                 was_in_shield=s.in_shield if cfg.shield_event == "entry" else None,
             )
             dist, capture = dyn.capture_flags(pos, ev_pos, alive0, self.capture_radius)

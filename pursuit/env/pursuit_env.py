@@ -42,6 +42,10 @@ class PursuitEnv(EnvBase):
         device: where every tensor lives.
         voxel_map, planner, sensing: optional prebuilt map and tables to share between envs
             (by default they are built from ``config.map``; their tables are cached on disk).
+        training_gate: training only (SPEC §7). While a sub-env's visibility gate is closed, its
+            guidance ignores sightings (every pursuer heads for its frontier goal); pair it with the
+            `VisibilityGate` transform, which zeroes the target blocks by the same rule. Not a
+            config key, so no evaluation config can set it; `builders.make_env` sets it in training.
     """
 
     _batch_locked = True
@@ -55,6 +59,7 @@ class PursuitEnv(EnvBase):
         voxel_map=None,
         planner=None,
         sensing=None,
+        training_gate: bool = False,
     ):
         cfg = resolve_env_config(config)
         if num_envs < 1:
@@ -90,6 +95,7 @@ class PursuitEnv(EnvBase):
             push_radius=cfg.evader_obstacle_distance,
         )
         self.game = Game(cfg, tables, planner, sensing, self.device)
+        self.game.training_gate = bool(training_gate)
         self._rng = torch.Generator(device=self.device)
         self._rng.manual_seed(int(torch.empty((), dtype=torch.int64).random_().item()))
         self._state = None

@@ -62,6 +62,8 @@ class MapTables:
         self.spawn_voxels = self.spawn_voxels.to(self.device)
         self._build_cells(occ, largest, visibility_range, cell_voxels, goal_cell_voxels)
         self.evader_push = _push_field(occ, self.voxel_size, push_radius).to(self.device)
+        self.neighbour_bits = _neighbour_bits(occ).reshape(-1).to(self.device)
+        self._box_select = _box_select().to(self.device)
 
     # ----- blocked tests --------------------------------------------------------------------
     def voxel_of(self, points: torch.Tensor) -> torch.Tensor:
@@ -81,6 +83,28 @@ class MapTables:
 
     def voxel_centre(self, idx: torch.Tensor) -> torch.Tensor:
         return (idx.to(torch.float32) + 0.5) * self.voxel_size
+
+    def clearance(self, points: torch.Tensor) -> torch.Tensor:
+        """Exact clearance [...] of world points [..., 3], capped at one voxel edge: the distance to
+        the nearest occupied voxel's box or to the world boundary, min(that, voxel_size).
+
+        Any box beyond a point's 26 neighbour voxels is at least a voxel edge away, so the clearance
+        under the cap is the distance to the nearest occupied box among those 27 (the point's own
+        included: 0 inside one), and the table it needs is one 27-bit occupancy mask per voxel
+        (`neighbour_bits`, outside the world counting as occupied). The per-axis distance to the
+        box at offset -1 / 0 / +1 is the distance to the voxel's lower face / 0 / the upper face.
+        Points outside the world have clearance 0.
+        """
+        s = self.voxel_size
+        flat, inside = self.flat_voxel(points)
+        local = points - torch.floor(points / s) * s  # [..., 3] in [0, s)
+        per_axis = torch.stack((local, torch.zeros_like(local), s - local), -1).square()  # [..., 3, 3]
+        # d2[..., k] for the 27 offsets (dx, dy, dz) in lexicographic order: sum of the axis terms.
+        d2 = per_axis.flatten(-2) @ self._box_select  # [..., 27]
+        bits = self.neighbour_bits[flat]
+        occupied = (bits.unsqueeze(-1) >> torch.arange(27, device=bits.device)) & 1
+        d2 = torch.where(occupied.bool(), d2, torch.full_like(d2, s * s))
+        return torch.where(inside, d2.amin(-1).sqrt(), torch.zeros_like(d2[..., 0]))
 
     # ----- exploration cells and frontier goal cells ------------------------------------------
     def _build_cells(self, occ, largest, visibility_range, cell_voxels, goal_cell_voxels):
@@ -225,6 +249,35 @@ def _push_field(occ: torch.Tensor, voxel_size: float, radius: float) -> torch.Te
     padded = F.pad(occ.double()[None, None], (k,) * 6, value=1.0)
     push = F.conv3d(padded, kernel.unsqueeze(1))[0]  # [3, X, Y, Z]
     return push.permute(1, 2, 3, 0).reshape(-1, 3).to(torch.float32)
+
+
+def _neighbour_bits(occ: torch.Tensor) -> torch.Tensor:
+    """int32 [X, Y, Z]: bit k set where the k-th of the 27 offsets (dx, dy, dz) in {-1, 0, 1}^3,
+    lexicographic, from a voxel is occupied or outside the world (see `MapTables.clearance`)."""
+    X, Y, Z = occ.shape
+    padded = F.pad(occ.to(torch.int32)[None, None], (1, 1, 1, 1, 1, 1), value=1)[0, 0]
+    bits = torch.zeros(X, Y, Z, dtype=torch.int32)
+    k = 0
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                bits |= padded[1 + dx : 1 + dx + X, 1 + dy : 1 + dy + Y, 1 + dz : 1 + dz + Z] << k
+                k += 1
+    return bits
+
+
+def _box_select() -> torch.Tensor:
+    """[9, 27] 0/1 matrix: row 3a + j (axis a, offset j in -1, 0, 1) feeds the offsets whose a-th
+    component is j, so per-axis squared distances [..., 3, 3] flattened times it give the 27 boxes'."""
+    sel = torch.zeros(9, 27)
+    k = 0
+    for dx in range(3):
+        for dy in range(3):
+            for dz in range(3):
+                for axis, j in enumerate((dx, dy, dz)):
+                    sel[3 * axis + j, k] = 1.0
+                k += 1
+    return sel
 
 
 def _spawn_candidates(occ: torch.Tensor, largest: torch.Tensor) -> torch.Tensor:

@@ -7,6 +7,7 @@ import math
 import torch
 from tensordict import TensorDictBase
 
+from pursuit.env.config import GATE_TIMEOUT_STEPS
 from pursuit.env.layout import TARGET_BLOCKS, indices
 from pursuit.transforms._channels import (
     EXPLORED_KEY,
@@ -52,7 +53,7 @@ class VisibilityGate(ChannelTransform):
     def __init__(
         self,
         tau: float | None,
-        timeout_steps: int | None = 1500,
+        timeout_steps: int | None = GATE_TIMEOUT_STEPS,
         observation_key=OBS_KEY,
         explored_key=EXPLORED_KEY,
     ):
