@@ -95,6 +95,7 @@ def run_episodes(
     flags = {k: zeros_b.clone() for k in metrics.RATE_METRICS}
     steps = torch.zeros(num_envs, dtype=torch.long, device=device)
     returns = torch.zeros(num_envs, dtype=torch.float64, device=device)
+    kind = torch.zeros(num_envs, dtype=torch.long, device=device)  # index into COLLISION_KINDS
     has_team_reward = None
     exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     with torch.no_grad(), set_exploration_type(exploration):
@@ -114,13 +115,27 @@ def run_episodes(
             for k in flags:
                 flags[k] = torch.where(ended, nxt["info", k].reshape(num_envs).bool(), flags[k])
             steps = torch.where(ended, t + 1, steps)
+            kind = torch.where(ended, _collision_kind(nxt["agents", "info"], num_envs), kind)
             finished |= ended
             if (t + 1) % check_every == 0 and bool(finished.all()):
                 break
             td = env.step_mdp(td)
     if not bool(finished.all()):
         raise RuntimeError(f"{int((~finished).sum())} sub-environments did not end within {max_steps} steps")
-    return {**flags, "steps": steps, "return": returns}
+    return {**flags, "steps": steps, "return": returns, "collision_kind": kind}
+
+
+# What ended a collision episode; several on one step are labelled by the first in this order.
+COLLISION_KINDS = ("", "obstacle", "team", "shield")
+
+
+def _collision_kind(info, num_envs: int) -> torch.Tensor:
+    """long [E]: 1 obstacle hit, 2 teammate hit, 3 shield trigger on this step (any pursuer), else 0."""
+    kind = torch.zeros(num_envs, dtype=torch.long, device=info.device)
+    for code in (3, 2, 1):  # the first kind in COLLISION_KINDS wins: written last
+        hit = info[("obstacle_hit", "team_hit", "shield")[code - 1]].reshape(num_envs, -1).any(-1)
+        kind = torch.where(hit, code, kind)
+    return kind
 
 
 def episode_table(
@@ -136,6 +151,8 @@ def episode_table(
         **{k: o[k] for k in metrics.RATE_METRICS},
         "steps": o["steps"], "return": o["return"],
         "time_to_capture": np.where(o["success"], o["steps"] * dt, np.nan),
+        # obstacle / team / shield for a collision, empty otherwise (an extra column of the table)
+        "collision_kind": np.where(o["collision"], np.asarray(COLLISION_KINDS)[o["collision_kind"]], ""),
     })  # fmt: skip
 
 

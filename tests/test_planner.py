@@ -1,7 +1,9 @@
-"""Planner tests against an independent heapq Dijkstra over the 26-connected free-voxel graph."""
+"""Planner tests against an independent heapq Dijkstra over the 26-connected free-voxel graph
+without corner cutting (a step is an edge when every voxel of the box it spans is free)."""
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import math
@@ -26,8 +28,32 @@ def random_map(seed: int, shape: tuple[int, int, int], density: float) -> VoxelM
     return VoxelMap(torch.rand(*shape, generator=generator) < density, voxel_size=VOXEL)
 
 
+def is_edge(occupied: np.ndarray, cell, step) -> bool:
+    """Whether cell -> cell + step is a graph edge: every voxel of the box it spans is in bounds and free."""
+    for d in itertools.product(*[sorted({0, s}) for s in step]):
+        n = tuple(c + o for c, o in zip(cell, d))
+        if not all(0 <= n[i] < occupied.shape[i] for i in range(3)) or occupied[n]:
+            return False
+    return True
+
+
+_EDGES: dict = {}
+
+
+def edge_table(occupied: np.ndarray) -> dict:
+    """{step: bool [X, Y, Z]} of `is_edge` for every cell, computed once per map."""
+    key = (occupied.shape, occupied.tobytes())
+    if key not in _EDGES:
+        cells = list(itertools.product(*map(range, occupied.shape)))
+        _EDGES[key] = {
+            step: np.array([is_edge(occupied, c, step) for c in cells]).reshape(occupied.shape) for step in STEPS
+        }
+    return _EDGES[key]
+
+
 def dijkstra(occupied: np.ndarray, source: tuple[int, int, int]) -> np.ndarray:
     """Metric shortest-path lengths [X, Y, Z] from `source` (inf where unreachable)."""
+    edges = edge_table(occupied)
     dist = np.full(occupied.shape, np.inf)
     dist[source] = 0.0
     heap = [(0.0, source)]
@@ -36,8 +62,8 @@ def dijkstra(occupied: np.ndarray, source: tuple[int, int, int]) -> np.ndarray:
         if d > dist[x, y, z]:
             continue
         for dx, dy, dz in STEPS:
-            n = (x + dx, y + dy, z + dz)
-            if all(0 <= n[i] < occupied.shape[i] for i in range(3)) and not occupied[n]:
+            if edges[(dx, dy, dz)][x, y, z]:
+                n = (x + dx, y + dy, z + dz)
                 nd = d + VOXEL * math.sqrt(dx * dx + dy * dy + dz * dz)
                 if nd < dist[n]:
                     dist[n] = nd
@@ -55,15 +81,27 @@ def centres(cells) -> torch.Tensor:
     return (torch.as_tensor(np.asarray(cells), dtype=torch.float32) + 0.5) * VOXEL
 
 
-def rep_edge_lengths(planner: Planner, shape) -> np.ndarray:
-    """Edge length from every voxel to its 2x2x2 block's representative (inf if the block has none)."""
+@functools.lru_cache(maxsize=4)
+def _rep_edge_lengths(planner: Planner, occupied_bytes: bytes, shape) -> np.ndarray:
+    occupied = np.frombuffer(occupied_bytes, dtype=bool).reshape(shape)
+    return _rep_edges(planner, occupied)
+
+
+def rep_edge_lengths(planner: Planner, occupied: np.ndarray) -> np.ndarray:
+    return _rep_edge_lengths(planner, occupied.tobytes(), occupied.shape)
+
+
+def _rep_edges(planner: Planner, occupied: np.ndarray) -> np.ndarray:
+    """Graph distance from every voxel to its 2x2x2 block's representative (inf if the block has
+    none): one edge when the two share one, longer where corner cutting is forbidden."""
+    shape = occupied.shape
     reps = np.stack(np.unravel_index(planner.rep_flat.numpy(), shape), -1)
-    rep_of_block = {tuple(r // 2): r for r in reps}
+    field = {tuple(r // 2): dijkstra(occupied, tuple(r)) for r in reps}
     out = np.full(shape, np.inf)
     for cell in itertools.product(*map(range, shape)):
-        rep = rep_of_block.get(tuple(np.array(cell) // 2))
-        if rep is not None:
-            out[cell] = VOXEL * math.sqrt(np.abs(rep - np.array(cell)).sum())
+        rep_field = field.get(tuple(np.array(cell) // 2))
+        if rep_field is not None and not occupied[cell]:
+            out[cell] = rep_field[cell]
     return out
 
 
@@ -86,7 +124,7 @@ def case(request, tmp_path_factory):
 @pytest.mark.parametrize("symmetric", [False, True])
 def test_distances_against_dijkstra_within_documented_bound(case, symmetric):
     planner, occupied, component, reference = case
-    edge = rep_edge_lengths(planner, occupied.shape)
+    edge = rep_edge_lengths(planner, occupied)
     free = np.argwhere(~occupied)
     worst_exact_case = 0.0
     for source, ref_field in reference.items():
@@ -95,15 +133,14 @@ def test_distances_against_dijkstra_within_documented_bound(case, symmetric):
         inside = component[source] & component[tuple(free.T)]
         assert np.isinf(est[~inside]).all(), "pairs outside the largest component must be unreachable"
         err = np.abs(est[inside] - ref[inside])
-        # Documented bound: the edge from dst to its block's representative (symmetric: the smaller
-        # of that and src's edge), at most sqrt(3) edges, plus the stored distance's quantum and the
-        # fixed-point weights' 2e-4 relative rounding.
-        slack = planner.distance_step_m + 2e-4 * ref[inside] + 1e-3
+        # Documented bound: the graph distance from dst to its block's representative (symmetric:
+        # the smaller of that and src's), plus the stored distance's quantum (twice: the bound is
+        # itself read off the table) and the fixed-point weights' 2e-4 relative rounding.
+        slack = 2 * planner.distance_step_m + 2e-4 * ref[inside] + 1e-3
         bound = edge[tuple(free[inside].T)]
         if symmetric:
             bound = np.minimum(bound, edge[source])
         assert (err <= bound + slack).all()
-        assert (err <= SQRT3_EDGE + slack).all()
         exact = bound == 0  # dst (or, symmetric, either end) is a representative: within 1 %
         relative = err[exact] / np.maximum(ref[inside][exact], 1e-9)
         worst_exact_case = max(worst_exact_case, float(relative.max(initial=0)))
@@ -118,7 +155,8 @@ def test_adjacent_pairs_are_exact(case):
     for cell in cells[:200]:
         for step in STEPS[::3]:
             n = cell + step
-            if (n >= 0).all() and (n < occupied.shape).all() and component[tuple(n)]:
+            if (n >= 0).all() and (n < occupied.shape).all() and component[tuple(n)] \
+                    and is_edge(occupied, tuple(cell), step):
                 src.append(cell)
                 dst.append(n)
     est = planner.distance(centres(src), centres(dst))
@@ -163,8 +201,11 @@ def test_following_direction_reaches_goal_on_free_voxels(case):
         assert (drop.abs() <= planner.distance_step_m + 2e-4 * VOXEL * 2 + 1e-3).all()
     assert (position == goal).all(), "some walkers never reached their goal"
     geodesic = torch.tensor(geodesic, dtype=torch.float32)
-    assert (length <= geodesic * (1 + 2e-4) + 2 * SQRT3_EDGE + 1e-3).all()
-    assert (length >= geodesic - 1e-3).all()
+    # The walk reaches dst's representative on a shortest path, then at most that detour back.
+    detour = torch.as_tensor(rep_edge_lengths(planner, occupied)[tuple(np.array(goals).T)], dtype=torch.float32)
+    assert (length <= geodesic * (1 + 2e-4) + 2 * detour + 1e-3).all()
+    # Shorter only by the last, straight step from the representative, which may cut a corner.
+    assert (length >= geodesic - detour - 1e-3).all()
 
 
 def test_direction_near_goal_aims_at_the_goal_point_and_is_zero_on_it(case):

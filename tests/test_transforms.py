@@ -36,6 +36,8 @@ SPEC_BLOCKS = {
 }  # fmt: skip
 LITE = list(range(0, 41)) + list(range(65, 74))
 TARGET = [26, 27, 28, 29, 30, 31, 72, 73]
+# What the gate withholds: the target channels and the sighting-derived slot and encirclement blocks.
+GATED = TARGET + list(range(74, 83))
 DISCRETE = [68, 69, 70, 71, 72]  # agent ID one-hot and mode
 CHANNEL_VALUES = torch.arange(83, dtype=torch.float32)  # channel i holds i in the fake observation
 
@@ -330,7 +332,7 @@ def test_gate_zero_before_threshold_passthrough_after_per_env(profile, layout):
     env = make_env(*before, VisibilityGate(tau, timeout_steps=timeout), num_envs=4,
                    episode_lengths=lengths, explore_rates=rates)  # fmt: skip
     open_on_output, open_on_next = _gate_reference(rates, lengths, tau, timeout, 14)
-    is_target = torch.tensor([c in TARGET for c in layout])
+    is_target = torch.tensor([c in GATED for c in layout])
     ungated = torch.tensor(layout, dtype=torch.float32).expand(4, -1)
     gated = ungated.masked_fill(is_target, 0)
 
@@ -368,7 +370,7 @@ def test_gate_none_is_passthrough_and_tau_is_settable():
     env = make_env(gate, explore_rates=[0.2, 0.2, 0.2])
     assert torch.equal(env.reset()[OBS], CHANNEL_VALUES.expand(3, 4, 83))
     gate.tau = 0.9
-    assert torch.all(env.reset()[OBS][..., TARGET] == 0)
+    assert torch.all(env.reset()[OBS][..., GATED] == 0)
     gate.tau = 0.1
     td = env.reset()
     td.set(ACT, torch.zeros(3, 4, 4))

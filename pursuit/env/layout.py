@@ -63,8 +63,13 @@ PROFILES: dict[str, tuple[str, ...]] = {
     ),
 }
 
-# Channels the visibility gate withholds (SPEC §7).
+# The target channels of SPEC §7 (Δp, Δv, mode, δ).
 TARGET_BLOCKS: tuple[str, ...] = ("target_dp", "target_dv", "mode", "delay")
+# What the visibility gate withholds: everything of the actor observation that derives from a
+# sighting (docs/spec.md §7). The target channels, and the 83-D profile's slot and encirclement
+# blocks, which place the team around the pursuer's own last sighting. The guidance is the
+# other one; the env withholds it (PursuitEnv(training_gate=True)).
+GATED_BLOCKS: tuple[str, ...] = TARGET_BLOCKS + ("slot", "encirclement")
 
 
 def indices(block_names) -> list[int]:

@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDictBase
 
 from pursuit.env.config import GATE_TIMEOUT_STEPS
-from pursuit.env.layout import TARGET_BLOCKS, indices
+from pursuit.env.layout import GATED_BLOCKS, indices
 from pursuit.transforms._channels import (
     EXPLORED_KEY,
     OBS_KEY,
@@ -31,7 +31,9 @@ def _check_tau(tau: float | None) -> float | None:
 
 
 class VisibilityGate(ChannelTransform):
-    """Zero the target channels (Δp, Δv, mode, δ) of each sub-env until it has explored enough.
+    """Zero the sighting-derived channels of each sub-env until it has explored enough: the target
+    channels (Δp, Δv, mode, δ) and the 83-D profile's slot and encirclement blocks
+    (`pursuit.env.layout.GATED_BLOCKS`); the env withholds the guidance's share.
 
     TRAINING ONLY: the evaluation builder never adds this transform, so evaluation never gates.
 
@@ -65,7 +67,7 @@ class VisibilityGate(ChannelTransform):
             )
         self.timeout_steps = None if timeout_steps is None else int(timeout_steps)
         self.explored_key = explored_key
-        self.__dict__["_targets"] = frozenset(indices(TARGET_BLOCKS))
+        self.__dict__["_targets"] = frozenset(indices(GATED_BLOCKS))
         self.register_buffer("steps", None, persistent=False)  # long [*B], episode steps per sub-env
         self.register_buffer("closed", None, persistent=False)  # bool [*B], as of the last output
         self.__dict__["_target_masks"] = {}
