@@ -146,7 +146,8 @@ def _target_and_rest():
 @pytest.mark.parametrize("gated", [True, False])
 def test_a_closed_gate_withholds_the_sighting_from_the_guidance(gated):
     """The same state, once with a sighting in the memory horizon and once never seen: under a
-    closed training gate every channel but the blocks the gate transform zeroes is identical, guidance included; without the gate the guidance differs (the test can fail)."""
+    closed training gate every channel but the blocks the gate transform zeroes is identical,
+    guidance included; without the gate the guidance differs (the test can fail)."""
     env = _env(training_gate=gated)
     env.game.gate_tau = 0.999  # closed until the timeout on this small map
     env.set_seed(0)

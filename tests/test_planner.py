@@ -46,7 +46,8 @@ def edge_table(occupied: np.ndarray) -> dict:
     if key not in _EDGES:
         cells = list(itertools.product(*map(range, occupied.shape)))
         _EDGES[key] = {
-            step: np.array([is_edge(occupied, c, step) for c in cells]).reshape(occupied.shape) for step in STEPS
+            step: np.array([is_edge(occupied, c, step) for c in cells]).reshape(occupied.shape)
+            for step in STEPS
         }
     return _EDGES[key]
 
@@ -202,7 +203,8 @@ def test_following_direction_reaches_goal_on_free_voxels(case):
     assert (position == goal).all(), "some walkers never reached their goal"
     geodesic = torch.tensor(geodesic, dtype=torch.float32)
     # The walk reaches dst's representative on a shortest path, then at most that detour back.
-    detour = torch.as_tensor(rep_edge_lengths(planner, occupied)[tuple(np.array(goals).T)], dtype=torch.float32)
+    detour = rep_edge_lengths(planner, occupied)[tuple(np.array(goals).T)]
+    detour = torch.as_tensor(detour, dtype=torch.float32)
     assert (length <= geodesic * (1 + 2e-4) + 2 * detour + 1e-3).all()
     # Shorter only by the last, straight step from the representative, which may cut a corner.
     assert (length >= geodesic - detour - 1e-3).all()
