@@ -314,7 +314,8 @@ def test_capped_evader_spawn_stays_within_the_cap():
 @pytest.mark.parametrize("mode", ["inside", "entry"])
 def test_shield_event_inside_every_step_or_entry_only(mode):
     """With the earlier collision rule (`collision: voxel`, the shield a penalty only), a pursuer
-    held 2 m from a wall, taken clear, and brought back: with `inside` every step near the wall is a shield event (and a lambda_col penalty); with `entry` only the first of each stay."""
+    held 2 m from a wall, taken clear, and brought back: with `inside` every step near the wall is
+    a shield event (and a lambda_col penalty); with `entry` only the first of each stay."""
     env = make_env(1, shield_event=mode, evader_speed=0.0, collision="voxel")
     env.set_seed(0)
     td = env.reset()
