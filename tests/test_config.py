@@ -116,16 +116,45 @@ def test_defaults_validate_and_schema_defaults_follow_the_env_config():
     assert cfg.env.max_steps == EnvConfig().max_steps and cfg.env.map == EnvConfig().map
 
 
-def test_explore_experiment_is_config_only_and_leaves_the_spec_reward_default():
+def test_explore_experiment_is_config_only_and_the_coverage_term_is_the_training_default():
     from hydra import compose, initialize_config_dir
 
+    from pursuit.env.config import EnvConfig
     from pursuit.train import CONF_DIR
 
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
         plain = compose("config")
         explore = compose("config", overrides=["+experiment=explore"])
-    assert plain.env.reward.lambda_explore == 0.0 and plain.env.shield_event == "inside"
-    assert explore.env.reward.lambda_explore == 10.0 and explore.env.shield_event == "entry"
+    assert plain.env.reward.lambda_explore == explore.env.reward.lambda_explore == 10.0
+    assert EnvConfig().reward.lambda_explore == 0.0  # the env itself keeps the paper's equation
     assert explore.baseline.name == plain.baseline.name == "ours_lite"
     assert plain.train.lr_schedule == "constant"
     assert (explore.train.lr_schedule, explore.train.total_frames) == ("linear", 14_000_000)
+
+
+LEARNED = ["ours_lite", "full_obs", "euclidean", "local_no_gate", "ctde_mappo"]
+
+
+def test_paper_cpu_preset_composes_for_every_learned_baseline_with_one_reward():
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from pursuit.config import validate
+    from pursuit.train import CONF_DIR
+
+    cfgs = {}
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        for name in LEARNED:
+            cfgs[name] = compose("config", overrides=["+experiment=paper_cpu", f"baseline={name}"])
+            validate(cfgs[name])
+    rewards = {n: OmegaConf.to_container(c.env.reward) for n, c in cfgs.items()}
+    assert all(r == rewards["ours_lite"] for r in rewards.values())
+    assert rewards["ours_lite"]["lambda_explore"] == 10.0
+    trains = {n: OmegaConf.to_container(c.train) for n, c in cfgs.items()}
+    assert all(t == trains["ours_lite"] for t in trains.values())
+    assert trains["ours_lite"]["curriculum"]["final_stage"] == 5
+    assert {c.baseline.name for c in cfgs.values()} == set(LEARNED)
+    assert cfgs["euclidean"].env.guidance == "euclidean" and cfgs["local_no_gate"].env.credit == "no_gate"
+    assert all(c.env.collision == "shield" for c in cfgs.values())
+
+
