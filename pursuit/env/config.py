@@ -35,9 +35,10 @@ class RewardConfig:
     lambda_col: float = 1.0  # obstacle hit, teammate hit, shield trigger (per event)
     lambda_imp: float = 1.0  # impact speed / 8 m/s on a crash
     lambda_lazy: float = 0.005  # within 60 m and not closing
-    # Not in SPEC §6 (an opt-in extension; 0 keeps SPEC's reward exactly): per unit of explored-space
-    # ratio that a pursuer's own coverage adds to the team's explored mask. The SPEC reward pays
-    # nothing beyond 80 m of the evader, so nothing in it rewards search (docs/training.md).
+    # The coverage term (docs/spec.md §6): per unit of explored-space ratio that a pursuer's own
+    # coverage adds to the team's explored mask. 0 here, the paper's equation exactly; pursuit-train
+    # sets it for every learned baseline (conf/config.yaml), since the paper's terms pay nothing
+    # beyond 80 m of the evader and nothing in them rewards search (docs/training.md).
     lambda_explore: float = 0.0
     alpha_p: float = 1.0
     alpha_v: float = 0.1

@@ -86,7 +86,7 @@ def pursuit_reward(
         obstacle_hit, team_hit, shield: event flags, bool [..., N].
         impact: kappa_i = impact speed / 8 m/s on a crash, else 0, [..., N].
         explore_gain: explored-space ratio pursuer i's own coverage added this step, [..., N]
-            (the opt-in ``lambda_explore`` term, not SPEC §6; None: zero).
+            (the ``lambda_explore`` coverage term; None: zero).
         credit: "cgca" or "no_gate" (LOCAL-NO-GATE: g_dir = 1, c_hat = 1/N_t, rho = 1).
 
     Returns:
@@ -143,7 +143,8 @@ _WEIGHT_ROLES = {
     "lambda_col": "per obstacle hit, teammate hit or shield event",
     "lambda_imp": "per unit of impact speed / 8 m/s at a crash",
     "lambda_lazy": "within 60 m and not closing",
-    "lambda_explore": "not SPEC §6, off by default: per unit of explored ratio a pursuer's coverage adds",
+    "lambda_explore": "coverage term, per unit of explored ratio a pursuer's coverage adds (0 in the env; "
+    "pursuit-train sets 10)",
     "alpha_p": "contribution: proximity exp(-d / d0)",
     "alpha_v": "contribution: closing speed (m/s, positive part)",
     "alpha_r": "contribution: inside the capture radius",
