@@ -117,8 +117,16 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
 
     logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
     checkpoint_dir = output_dir / "checkpoints"
-    bar = tqdm(total=n_iterations * frames_per_batch, initial=frames, unit="frames", dynamic_ncols=True,
-               disable=not cfg.train.progress)
+    # A time-limited run ends at its time budget long before its frame total (the default 50 M), so
+    # its bar counts seconds of the budget, and the frames go in the postfix; otherwise it counts frames.
+    timed = bool(cfg.train.time_limit_min)
+    if timed:
+        bar = tqdm(total=round(60.0 * cfg.train.time_limit_min), unit="s", dynamic_ncols=True,
+                   disable=not cfg.train.progress, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} s "
+                   "[{elapsed}<{remaining}{postfix}]")
+    else:
+        bar = tqdm(total=n_iterations * frames_per_batch, initial=frames, unit="frames", dynamic_ncols=True,
+                   disable=not cfg.train.progress)
     metrics: dict = {}
     run_start = time.perf_counter()
     deadline = run_start + 60.0 * cfg.train.time_limit_min if cfg.train.time_limit_min else None
@@ -189,10 +197,15 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         }
         if logger is not None and iteration % cfg.logger.log_every == 0:
             logger.log_metrics(metrics, step=frames)
-        bar.update(data.numel())
         batch_success = episodes.get("episode/success", float("nan"))
-        bar.set_postfix(stage=curriculum.stage, success=f"{batch_success:.2f}",
-                        fps=f"{metrics['time/frames_per_s']:.0f}")
+        postfix = {"stage": curriculum.stage, "success": f"{batch_success:.2f}",
+                   "fps": f"{metrics['time/frames_per_s']:.0f}"}
+        if timed:
+            bar.update(min(round(time.perf_counter() - run_start), bar.total) - bar.n)
+            postfix["frames"] = f"{frames / 1e6:.2f}M"
+        else:
+            bar.update(data.numel())
+        bar.set_postfix(postfix)
 
         # Checkpoint; a periodic one also restarts every episode (see the resume comment above).
         out_of_time = deadline is not None and time.perf_counter() >= deadline

@@ -16,3 +16,5 @@ env:  # SPEC game over the policy env: 3000-step limit, the stage speed and radi
   yaw_rate_max: 0.8
   evader_policy: repulsive
   crash_terminates: true
+  collision: shield  # the paper's collision term (docs/spec.md §2), whatever the policy trained on
+  shield_distance: 2.2
