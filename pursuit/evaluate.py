@@ -115,7 +115,7 @@ def run_episodes(
             for k in flags:
                 flags[k] = torch.where(ended, nxt["info", k].reshape(num_envs).bool(), flags[k])
             steps = torch.where(ended, t + 1, steps)
-            kind = torch.where(ended, _collision_kind(nxt["agents", "info"], num_envs), kind)
+            kind = torch.where(ended, _collision_kind(nxt, num_envs), kind)
             finished |= ended
             if (t + 1) % check_every == 0 and bool(finished.all()):
                 break
@@ -129,12 +129,14 @@ def run_episodes(
 COLLISION_KINDS = ("", "obstacle", "team", "shield")
 
 
-def _collision_kind(info, num_envs: int) -> torch.Tensor:
-    """long [E]: 1 obstacle hit, 2 teammate hit, 3 shield trigger on this step (any pursuer), else 0."""
-    kind = torch.zeros(num_envs, dtype=torch.long, device=info.device)
+def _collision_kind(step_td, num_envs: int) -> torch.Tensor:
+    """long [E]: 1 obstacle hit, 2 teammate hit, 3 shield trigger on this step (any pursuer), else 0
+    (also for an env that reports no such flags)."""
+    kind = torch.zeros(num_envs, dtype=torch.long, device=step_td.device)
     for code in (3, 2, 1):  # the first kind in COLLISION_KINDS wins: written last
-        hit = info[("obstacle_hit", "team_hit", "shield")[code - 1]].reshape(num_envs, -1).any(-1)
-        kind = torch.where(hit, code, kind)
+        flag = step_td.get(("agents", "info", ("obstacle_hit", "team_hit", "shield")[code - 1]), None)
+        if flag is not None:
+            kind = torch.where(flag.reshape(num_envs, -1).any(-1), code, kind)
     return kind
 
 

@@ -103,7 +103,7 @@ def test_a_shield_trigger_ends_the_episode_as_a_shield_collision():
     assert nxt["terminated"][0] and nxt["info", "collision"][0]
     from pursuit.evaluate import _collision_kind
 
-    assert _collision_kind(info, 1).tolist() == [3]  # "shield" in COLLISION_KINDS
+    assert _collision_kind(nxt, 1).tolist() == [3]  # "shield" in COLLISION_KINDS
 
 
 @functools.cache
