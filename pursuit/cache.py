@@ -23,15 +23,51 @@ def cache_dir(override: str | os.PathLike | None = None) -> Path:
 def atomic_torch_save(obj, path: str | os.PathLike) -> None:
     """Write ``obj`` with ``torch.save`` to a temporary file, then rename it into place.
 
-    A crash mid-write leaves the previous file (or none) rather than a truncated one.
+    A crash mid-write leaves the previous file (or none) rather than a truncated one: the data is
+    fsynced before the rename and the folder after it, so the rename never lands before the
+    bytes. Temp files are named ``.<name>.<pid>.*.tmp``; those of a writer that no longer runs
+    (killed mid-write) are removed on the next write of the same file, while another live
+    process's write in progress is left alone.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    for orphan in path.parent.glob(f".{path.name}.*.tmp"):
+        if not _writer_alive(orphan.name[len(path.name) + 2 :].split(".", 1)[0]):
+            orphan.unlink(missing_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp")
     try:
-        torch.save(obj, tmp)
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
+        _fsync_dir(path.parent)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _writer_alive(pid_text: str) -> bool:
+    """Whether the process that named a temp file still runs (True when the name holds no pid)."""
+    if not pid_text.isdigit():
+        return True  # not one of ours, or an older naming: leave it
+    try:
+        os.kill(int(pid_text), 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True  # exists, owned by someone else
+    return True
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # a platform without directory handles: the rename is still atomic
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

@@ -9,14 +9,17 @@ string. Keys:
   :func:`compatibility_signature`);
 - ``policy``, ``critic``, ``loss``, ``optimizer``, ``scheduler``: state dicts;
 - ``curriculum``: :meth:`pursuit.curriculum.Curriculum.state_dict`; ``rng``: :func:`rng_state`;
-- ``logger``: the tracker's resumable state (may be absent).
+- ``logger``: the tracker's resumable state (may be absent);
+- ``digest``: SHA-256 over every value above (:func:`payload_digest`), written at save and checked
+  at load, so a flipped byte inside a tensor is refused with one line instead of loading as a
+  garbage policy (a zip's own CRC is not verified by ``torch.load``). Format 1 files, written
+  before digests, load unverified.
 """
 
 from __future__ import annotations
 
-import pickle
+import hashlib
 import random
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +27,8 @@ import torch
 
 from pursuit.cache import atomic_torch_save
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: with a digest
+READABLE_FORMATS = (1, 2)
 LAST = "last.pt"
 
 
@@ -35,30 +39,64 @@ class CheckpointError(ValueError):
 def save_checkpoint(payload: dict, directory: str | Path, iteration: int, keep: int = 3,
                     periodic: bool = True) -> Path:
     """Write ``last.pt`` (and ``iter_<n>.pt`` when ``periodic``) atomically; keep the newest
-    ``keep`` periodic files. Returns the path of ``last.pt``."""
+    ``keep`` periodic files. Returns the path of ``last.pt``. ``last.pt`` is written first, so a
+    kill between the two writes never leaves it older than the newest ``iter_<n>.pt``."""
     directory = Path(directory)
+    payload = {k: v for k, v in payload.items() if k not in ("format", "digest")}
     payload = {"format": FORMAT_VERSION, **payload}
+    payload["digest"] = payload_digest(payload)
+    atomic_torch_save(payload, directory / LAST)
     if periodic and keep > 0:
         atomic_torch_save(payload, directory / f"iter_{iteration:07d}.pt")
         for old in sorted(directory.glob("iter_*.pt"))[:-keep]:
             old.unlink()
-    atomic_torch_save(payload, directory / LAST)
     return directory / LAST
 
 
+def payload_digest(payload: dict) -> str:
+    """SHA-256 hex digest of a checkpoint's content: every key path, tensor (dtype, shape, bytes)
+    and plain value, in sorted key order; the ``digest`` entry itself is left out."""
+    h = hashlib.sha256()
+
+    def feed(path: str, value) -> None:
+        if isinstance(value, torch.Tensor):
+            t = value.detach().cpu().contiguous()
+            h.update(f"{path}:{t.dtype}:{tuple(t.shape)}:".encode())
+            h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        elif isinstance(value, dict):
+            for key in sorted(value, key=repr):
+                if not (path == "" and key == "digest"):
+                    feed(f"{path}/{key!r}", value[key])
+        elif isinstance(value, list | tuple):
+            h.update(f"{path}:{type(value).__name__}{len(value)}:".encode())
+            for i, item in enumerate(value):
+                feed(f"{path}[{i}]", item)
+        else:
+            h.update(f"{path}={value!r};".encode())
+
+    feed("", payload)
+    return h.hexdigest()
+
+
 def load_checkpoint(path: str | Path) -> dict:
-    """Load a checkpoint with ``weights_only=True``; a missing or unreadable file raises one line."""
+    """Load a checkpoint with ``weights_only=True`` and verify its digest. A missing, truncated,
+    corrupted or foreign file raises one `CheckpointError` line naming it."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist; pass an existing file or run dir "
                               f"to train.resume, or train.resume=auto")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
+    except Exception as exc:  # noqa: BLE001 - truncated zips, text files, pickles with code: all unusable
         first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"checkpoint {path} is unreadable ({first_line}); use another file") from exc
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT_VERSION:
-        raise CheckpointError(f"checkpoint {path} is not a pursuit checkpoint of format {FORMAT_VERSION}")
+        raise CheckpointError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {first_line[:120]}); "
+                              f"pick another checkpoint (e.g. an earlier iter_*.pt)") from None
+    if not isinstance(payload, dict) or payload.get("format") not in READABLE_FORMATS:
+        raise CheckpointError(f"checkpoint {path} is not a pursuit checkpoint (format {FORMAT_VERSION}); "
+                              f"pick another file")
+    if payload["format"] >= 2 and payload.get("digest") != payload_digest(payload):
+        raise CheckpointError(f"checkpoint {path} is corrupted (its content does not match its digest); "
+                              f"pick another checkpoint (e.g. an earlier iter_*.pt)")
     return payload
 
 

@@ -2,6 +2,7 @@
 
 import os
 import random
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,8 +30,7 @@ def test_crash_during_write_keeps_previous_checkpoint(tmp_path, monkeypatch):
 
     def crash_midway(obj, f, *args, **kwargs):
         real_save(obj, f, *args, **kwargs)
-        with open(f, "r+b") as fh:  # leave a truncated file behind, then die
-            fh.truncate(10)
+        f.truncate(10)  # leave a truncated file behind, then die
         raise KeyboardInterrupt("killed during the write")
 
     monkeypatch.setattr(torch, "save", crash_midway)
@@ -179,3 +179,53 @@ def test_a_periods_outcomes_enter_the_window_in_sub_env_order():
     outcomes = [(torch.tensor([False, True]), torch.tensor([0, 2])),
                 (torch.tensor([True, False]), torch.tensor([0, 1]))]
     assert in_sub_env_order(outcomes).tolist() == [False, True, False, True]
+
+
+def _flip_inside_a_tensor(path: Path) -> None:
+    """Invert 256 bytes of the largest stored tensor's data inside the zip (its CRC then breaks,
+    which torch.load does not check)."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        info = max((i for i in z.infolist() if "/data/" in i.filename), key=lambda i: i.file_size)
+    raw = bytearray(path.read_bytes())
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    for i in range(start, start + min(256, info.file_size)):
+        raw[i] ^= 0xFF
+    path.write_bytes(bytes(raw))
+
+
+def test_a_flipped_byte_inside_a_tensor_is_refused_in_one_line(tmp_path):
+    big = {"weights": torch.randn(4096), "config": "x: 1", "iteration": 3}
+    last = ck.save_checkpoint(big, tmp_path, 3, periodic=False)
+    assert torch.equal(ck.load_checkpoint(last)["weights"], big["weights"])
+    _flip_inside_a_tensor(last)
+    with pytest.raises(ck.CheckpointError, match="corrupted") as info:
+        ck.load_checkpoint(last)
+    assert "\n" not in str(info.value) and str(last) in str(info.value)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "text"])
+def test_truncated_and_text_files_are_refused_in_one_line(tmp_path, damage):
+    last = ck.save_checkpoint(payload(1.0), tmp_path, 1, periodic=False)
+    if damage == "truncated":
+        last.write_bytes(last.read_bytes()[: len(last.read_bytes()) // 2])
+    else:
+        last.write_text("epoch,loss\n1,0.5\n")
+    with pytest.raises(ck.CheckpointError, match="unreadable") as info:
+        ck.load_checkpoint(last)
+    assert "\n" not in str(info.value)
+
+
+def test_orphan_temp_files_of_dead_writers_are_cleaned_and_live_ones_kept(tmp_path):
+    import os
+    import subprocess
+
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    orphan = tmp_path / f".last.pt.{dead.pid}.abc.tmp"
+    live = tmp_path / f".last.pt.{os.getpid()}.xyz.tmp"
+    orphan.write_bytes(b"half")
+    live.write_bytes(b"busy")
+    ck.save_checkpoint(payload(1.0), tmp_path, 1, periodic=False)
+    assert not orphan.exists() and live.exists()
