@@ -200,6 +200,11 @@ def observation_blocks(cfg) -> list[str]:
 
 def validate(cfg) -> None:
     """Check ranges and choices of a composed config; raise :class:`ConfigError` on the first bad key."""
+    from pursuit.env.config import first_non_finite
+
+    bad = first_non_finite(cfg)
+    if bad is not None:  # NaN and inf pass every comparison below that they should fail
+        raise ConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
     if cfg.baseline.name in SCRIPTED_BASELINES:
         raise ConfigError(f"baseline={cfg.baseline.name} is scripted and has nothing to train; "
                           f"evaluate it with pursuit-eval baseline={cfg.baseline.name}")

@@ -156,6 +156,11 @@ def _source(cfg) -> PolicySource:
 
 
 def run(cfg, run_dir: Path) -> dict:
+    from pursuit.env.config import first_non_finite
+
+    bad = first_non_finite(cfg)
+    if bad is not None:  # before anything runs: NaN passes every range check it should fail
+        raise EvalConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     source = _source(cfg)

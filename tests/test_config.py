@@ -108,6 +108,29 @@ def test_validate_names_the_bad_key(override, key):
     assert "\n" not in str(info.value)
 
 
+@pytest.mark.parametrize(
+    "override", ["env.evader_speed=nan", "env.evader_speed=inf", "train.lr=inf", "train.lr=nan",
+                 "env.capture_radius=nan", "env.reward.lambda_col=-inf", "algorithm.gamma=nan"],
+)
+def test_non_finite_floats_are_refused_in_one_line(override):
+    key, _ = override.split("=")
+    with pytest.raises(pc.ConfigError, match=key.replace(".", r"\.") + ".*not a finite number") as info:
+        pc.validate(make(override))
+    assert "\n" not in str(info.value)
+
+
+def test_non_finite_env_settings_are_refused_by_the_env_and_the_eval_app(capsys, tmp_path):
+    from pursuit.env.config import EnvConfigError, resolve_env_config
+    from pursuit.eval_app import run_app
+
+    with pytest.raises(EnvConfigError, match=r"env\.reward\.d0=inf"):
+        resolve_env_config({"reward": {"d0": float("inf")}})
+    rc = run_app(["baseline=apf_pn", "episodes=1", "seeds=1", "env.evader_speed=nan", "tracker.backend=none",
+                  f"hydra.run.dir={tmp_path}"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "env.evader_speed=nan is not a finite number" in err[0]
+
+
 def test_defaults_validate_and_schema_defaults_follow_the_env_config():
     cfg = make()
     pc.validate(cfg)

@@ -6,6 +6,8 @@ single source of defaults: `PursuitEnv()` with no config uses exactly these valu
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass, field
 
 from omegaconf import DictConfig, OmegaConf
@@ -146,7 +148,34 @@ def resolve_env_config(config: EnvConfig | dict | DictConfig | None) -> EnvConfi
     return cfg
 
 
+def first_non_finite(node, prefix: str = "") -> tuple[str, float] | None:
+    """(dotted key, value) of the first NaN or ±inf float in a nested config (dataclass, dict,
+    DictConfig, list), or None. One structural check instead of a special case per setting."""
+    if dataclasses.is_dataclass(node) and not isinstance(node, type):
+        node = {f.name: getattr(node, f.name) for f in dataclasses.fields(node)}
+    elif isinstance(node, DictConfig):
+        node = OmegaConf.to_container(node, resolve=True)
+    if isinstance(node, dict):
+        items = node.items()
+    else:
+        items = enumerate(node) if isinstance(node, list | tuple) else ()
+    for key, value in items:
+        name = f"{prefix}[{key}]" if isinstance(key, int) else (f"{prefix}.{key}" if prefix else str(key))
+        if isinstance(value, float) and not math.isfinite(value):
+            return name, value
+        if isinstance(value, dict | list | tuple | DictConfig) or (
+            dataclasses.is_dataclass(value) and not isinstance(value, type)
+        ):
+            found = first_non_finite(value, name)
+            if found is not None:
+                return found
+    return None
+
+
 def _validate(cfg: EnvConfig) -> None:
+    bad = first_non_finite(cfg, "env")
+    if bad is not None:
+        raise EnvConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
     for key, allowed in _CHOICES.items():
         if getattr(cfg, key) not in allowed:
             raise EnvConfigError(f"env.{key} must be one of {list(allowed)}, got {getattr(cfg, key)!r}")
