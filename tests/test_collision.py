@@ -195,3 +195,27 @@ def test_the_env_gate_and_the_gate_transform_agree_and_evaluation_builds_none():
     evaluation = make_env(cfg, num_envs=1, training=False)
     assert not evaluation.base_env.game.training_gate
     assert not any(isinstance(t, VisibilityGate) for t in evaluation.transform)
+
+
+def test_a_nan_action_is_read_as_zero_and_flagged():
+    """Sub-env 0 gets NaN in pursuer 1's action; it moves exactly as with 0 on those axes, nothing
+    becomes NaN, the flag says which pursuer, and sub-env 1 (the same action without NaN) is not
+    flagged."""
+    env = _env(num_envs=2)
+    env.set_seed(0)
+    td = env.reset()
+    action = torch.full((2, 4, 4), 0.5)
+    action[0, 1, 0] = float("nan")
+    td["agents", "action"] = action
+    ref = _env(num_envs=2)
+    ref.set_seed(0)
+    td_ref = ref.reset()
+    clean = action.nan_to_num(0.0)
+    td_ref["agents", "action"] = clean
+    nxt, nxt_ref = env.step(td)["next"], ref.step(td_ref)["next"]
+    assert torch.equal(env.state.pos, ref.state.pos)
+    for key in (("agents", "observation"), ("agents", "reward"), "state"):
+        assert not nxt[key].isnan().any()
+        assert torch.equal(nxt[key], nxt_ref[key])
+    flags = nxt["agents", "info", "nan_action"].squeeze(-1)
+    assert flags.tolist() == [[False, True, False, False], [False] * 4]

@@ -282,6 +282,10 @@ class Game:
         """Advance every sub-env one step. Returns (new state, lidar, guidance, events dict)."""
         cfg, t = self.cfg, self.tables
         alive0 = s.alive
+        # A NaN action component is read as 0 (no command on that axis) and flagged, so a diverged
+        # policy cannot poison a sub-env's state; elementwise, no host sync. ±inf is clipped below.
+        nan_action = action.isnan().any(-1)
+        action = action.nan_to_num(nan=0.0, posinf=1.0, neginf=-1.0)
         with self._phase("dynamics"):
             pos, yaw, vel, yaw_rate = dyn.pursuer_kinematics(
                 s.pos, s.yaw, action, alive0, self.max_speed, cfg.yaw_rate_max, cfg.dt
@@ -391,6 +395,7 @@ class Game:
             "shield": ev["shield"],
             "visible": visible,
             "alive": alive,
+            "nan_action": nan_action,
             "distance": dist,
             "rewards": rew,
             "team_reward": team_reward,

@@ -26,6 +26,7 @@ AGENT_FLAGS = (
     "shield",
     "visible",
     "alive",
+    "nan_action",
 )
 AGENT_FLOATS = ("distance",) + tuple(f"r_{t}" for t in TERMS)
 ENV_FLAGS = ("success", "clean_success", "collision", "timeout")
