@@ -62,7 +62,7 @@ def payload_digest(payload: dict) -> str:
         if isinstance(value, torch.Tensor):
             t = value.detach().cpu().contiguous()
             h.update(f"{path}:{t.dtype}:{tuple(t.shape)}:".encode())
-            h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
         elif isinstance(value, dict):
             for key in sorted(value, key=repr):
                 if not (path == "" and key == "digest"):

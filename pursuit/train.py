@@ -80,6 +80,15 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                                        f"({str(exc).splitlines()[0]})") from exc
         optim.load_state_dict(payload["optimizer"])
         scheduler.load_state_dict(payload["scheduler"])
+        # The optimiser's and the schedule's saved lr would win over train.lr, and the run's config
+        # would then claim an lr it does not use: this run's train.lr is the schedule's base, and the
+        # current lr is that base at the restored schedule position.
+        scheduler.base_lrs = [float(cfg.train.lr)] * len(optim.param_groups)
+        factor = scheduler.lr_lambdas[0](scheduler.last_epoch)
+        for group in optim.param_groups:
+            group["initial_lr"] = float(cfg.train.lr)
+            group["lr"] = float(cfg.train.lr) * factor
+        scheduler._last_lr = [group["lr"] for group in optim.param_groups]
         curriculum.load_state_dict(payload["curriculum"])
         iteration, frames = payload["iteration"], payload["frames"]
         print(f"pursuit-train: resuming {resume_path} at iteration {iteration}, {frames} frames",

@@ -122,6 +122,21 @@ def test_resumed_run_equals_unbroken_run(tmp_path):
     assert any(not torch.equal(v, first["policy"][k]) for k, v in a["policy"].items())
 
 
+def test_an_lr_given_with_resume_takes_effect(tmp_path):
+    """train.lr=... with train.resume: the optimiser, the schedule's base and the logged lr all use
+    the new value (the run config and the checkpoint then say what the run did)."""
+    base = ["train.total_frames=512", "train.checkpoint_every=2", "train.lr_schedule=linear"]
+    train(make_cfg(*base, "train.lr=3e-4"), tmp_path / "first")
+    at_2 = tmp_path / "first" / "checkpoints" / "iter_0000002.pt"
+    metrics = train(make_cfg(*base, "train.lr=1e-3", f"train.resume={at_2}"), tmp_path / "resumed")
+    payload = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
+    groups = payload["optimizer"]["param_groups"]
+    assert all(g["initial_lr"] == 1e-3 for g in groups)
+    assert payload["scheduler"]["base_lrs"] == [1e-3] * len(groups)
+    # linear to 0.1 over the 4 iterations: after the 4th step the factor is 0.1 (3e-5 with the old lr)
+    assert metrics["train/lr"] == pytest.approx(1e-3 * 0.1, rel=1e-6)
+
+
 def test_gru_actor_trains_and_reloads(tmp_path):
     from pursuit.builders import policy_from_checkpoint
 
