@@ -111,6 +111,10 @@ class Tracker:
         if cfg.backend == "none":
             return
         kwargs = {}
+        if cfg.backend == "tensorboard":
+            from pursuit.extras import require_extra
+
+            require_extra("tensorboard", "tensorboard", "tracker.backend=tensorboard")
         if cfg.backend == "wandb":
             kwargs["wandb_kwargs"] = {
                 "offline": bool(cfg.offline),

@@ -155,7 +155,9 @@ def check_parity(module_or_path, record: dict) -> float:
     torch.export (.pt2) or ONNX (.onnx, onnxruntime) file; `record` as `record_observations` returns."""
     path = Path(module_or_path) if isinstance(module_or_path, str | Path) else None
     if path is not None and path.suffix == ".onnx":
-        import onnxruntime as ort
+        from pursuit.extras import require_extra
+
+        ort = require_extra("onnxruntime", "export", "the ONNX parity check")
 
         session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
         names = [i.name for i in session.get_inputs()]
@@ -221,6 +223,10 @@ def _observation_meta(cfg) -> dict:
 
 
 def _onnx_export(module: nn.Module, example: tuple, path: Path, opset: int, recurrent: bool) -> None:
+    from pursuit.extras import require_extra
+
+    onnx = require_extra("onnx", "export", "ONNX export")
+    require_extra("onnxscript", "export", "ONNX export")
     batch = torch.export.Dim("batch")
     names = ["observation", "hidden"] if recurrent else ["observation"]
     outputs = ["action", "next_hidden"] if recurrent else ["action"]
@@ -235,6 +241,13 @@ def _onnx_export(module: nn.Module, example: tuple, path: Path, opset: int, recu
                               dynamo=True, verbose=False)
         finally:
             quiet.setLevel(level)
+    # The exporter writes the weights beside the graph (`<name>.data`), and a copy of the .onnx alone
+    # then fails to load. These models are a few hundred KB, far under protobuf's 2 GB limit, so
+    # they are folded back into one self-contained file.
+    data = path.with_name(path.name + ".data")
+    model = onnx.load(str(path), load_external_data=True)
+    onnx.save_model(model, str(path), save_as_external_data=False)
+    data.unlink(missing_ok=True)
 
 
 def export_actor(checkpoint: str | Path, out_dir: str | Path | None = None, *, opset: int = 18,

@@ -37,6 +37,10 @@ def make_logger(cfg, output_dir: str | Path, extra_config: dict | None = None) -
         }
         return get_logger("wandb", logger_name=str(output_dir), experiment_name=name,
                           wandb_kwargs=wandb_kwargs)
+    if backend == "tensorboard":
+        from pursuit.extras import require_extra
+
+        require_extra("tensorboard", "tensorboard", "logger=tensorboard")
     logger = get_logger(backend, logger_name=str(Path(output_dir) / backend), experiment_name=name)
     logger.log_hparams(_flatten(config))
     return logger

@@ -51,7 +51,14 @@ def test_onnx_matches_torchrl_on_recorded_observations(mlp_export):
     obs, actions = record["observation"], record["action"]  # torchrl's own deterministic actions
     assert obs.shape == (12, 2 * 4, 50) and actions.shape == (12, 8, 4)
     assert actions.std() > 0.01  # not a degenerate constant policy
-    session = ort.InferenceSession(str(out / "actor.onnx"), providers=["CPUExecutionProvider"])
+    assert not list(out.glob("*.data")), "the ONNX file must hold its weights (one self-contained file)"
+    import shutil
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as elsewhere:  # the copy a user would move, alone
+        moved = Path(elsewhere) / "actor.onnx"
+        shutil.copy(out / "actor.onnx", moved)
+        session = ort.InferenceSession(str(moved), providers=["CPUExecutionProvider"])
     onnx_actions = np.stack([session.run(["action"], {"observation": o})[0] for o in obs])
     np.testing.assert_allclose(onnx_actions, actions, atol=1e-5, rtol=0)
     # one agent alone gives the same action as inside the batch

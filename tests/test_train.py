@@ -93,6 +93,37 @@ def test_bad_input_is_one_line(monkeypatch, capsys, tmp_path, args, expected):
     assert len(err) == 1 and expected in err[0], err
 
 
+@pytest.mark.parametrize("damage", ["all_occupied", "one_voxel", "tensorboard_missing", "corrupt_resume"])
+def test_bad_maps_extras_and_checkpoints_are_one_line(monkeypatch, capsys, tmp_path, damage):
+    from pursuit.world import VoxelMap
+
+    args, expected = [], ""
+    if damage == "all_occupied":
+        VoxelMap(torch.ones(6, 6, 4, dtype=torch.bool)).save(tmp_path / "full.npz")
+        args, expected = [f"env.map={tmp_path / 'full.npz'}"], "has no free voxel"
+    elif damage == "one_voxel":
+        VoxelMap(torch.zeros(1, 1, 1, dtype=torch.bool)).save(tmp_path / "one.npz")
+        args, expected = [f"env.map={tmp_path / 'one.npz'}"], "26 neighbours are free"
+    elif damage == "tensorboard_missing":
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError:
+            args, expected = ["logger=tensorboard"], "pursuit[tensorboard]"
+        else:
+            pytest.skip("tensorboard is installed here")
+    else:
+        train(make_cfg(), tmp_path / "first")
+        last = tmp_path / "first" / "checkpoints" / "last.pt"
+        raw = bytearray(last.read_bytes())
+        for i in range(len(raw) // 2, len(raw) // 2 + 256):
+            raw[i] ^= 0xFF
+        last.write_bytes(bytes(raw))
+        args, expected = [f"train.resume={last}"], str(last)
+    assert run_main(monkeypatch, *TINY, *args, f"hydra.run.dir={tmp_path / 'run'}") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expected in err[0], err
+
+
 def test_mismatched_checkpoint_is_one_line(monkeypatch, capsys, sweep, tmp_path):
     full_obs = sweep / "full_obs_s0" / "checkpoints" / "last.pt"  # 83-D weights
     code = run_main(monkeypatch, *TINY, "baseline=ours_lite", f"train.resume={full_obs}",

@@ -74,6 +74,13 @@ class PursuitEnv(EnvBase):
 
             voxel_map = load_map(cfg.map)
         self.voxel_map = voxel_map
+        from pursuit.env.config import EnvConfigError
+        from pursuit.env.tables import spawn_room_problem
+
+        problem = spawn_room_problem(voxel_map)
+        if problem is not None:
+            raise EnvConfigError(f"map {voxel_map.meta.get('name', cfg.map)} {problem}; use a larger or "
+                                 f"emptier map (pursuit-map preview shows one)")
         if planner is None:
             from pursuit.planner import Planner
 

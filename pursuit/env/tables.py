@@ -280,6 +280,19 @@ def _box_select() -> torch.Tensor:
     return sel
 
 
+def spawn_room_problem(voxel_map: VoxelMap) -> str | None:
+    """Why a map cannot host the game, or None: the team starts around a clear voxel (free, its 26
+    neighbours free and inside the world) of the largest free component, so a map without one (all
+    occupied, or too small or cramped for the team's spawn square) is refused at load."""
+    largest = voxel_map.largest_free_component()
+    if not largest.any():
+        return "has no free voxel"
+    _, clear = _spawn_candidates(voxel_map.occupancy, largest)
+    if not clear:
+        return "has no free voxel whose 26 neighbours are free, which the team's spawn needs"
+    return None
+
+
 def _spawn_candidates(occ: torch.Tensor, largest: torch.Tensor) -> torch.Tensor:
     """(voxels [S, 3], clear) of the largest free component whose 26 neighbours are free and inside
     the world (clear = True); on maps too small for such clearance, the whole component (False)."""
