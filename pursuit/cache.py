@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -71,3 +73,30 @@ def _fsync_dir(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def load_table(path: str | os.PathLike, problem: Callable[[object], str | None], what: str):
+    """A cached per-map table, or None when it must be rebuilt: missing, unreadable (truncated,
+    not a torch file, a pickle that is not plain tensors: ``weights_only=True`` refuses code), or
+    not what it claims (``problem(obj)`` returns why). The last two warn, naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        obj = torch.load(path, weights_only=True)
+        why = problem(obj)
+    except Exception as err:  # noqa: BLE001 - any unreadable cache file is rebuilt, never trusted
+        why = f"unreadable ({type(err).__name__})"
+    if why is None:
+        return obj
+    warnings.warn(f"{what} cache {path} is {why}; rebuilding it", RuntimeWarning, stacklevel=3)
+    return None
+
+
+def tensor_problem(obj, dtype: torch.dtype, shape: tuple) -> str | None:
+    """Why ``obj`` is not a tensor of ``dtype`` and ``shape``, or None."""
+    if not isinstance(obj, torch.Tensor):
+        return f"not a tensor ({type(obj).__name__})"
+    if obj.dtype != dtype or tuple(obj.shape) != tuple(shape):
+        return f"a {obj.dtype} tensor of shape {tuple(obj.shape)}, not {dtype} {tuple(shape)}"
+    return None

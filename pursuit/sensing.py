@@ -15,13 +15,15 @@ import time
 
 import torch
 
-from pursuit.cache import atomic_torch_save
+from pursuit.cache import atomic_torch_save, load_table
 from pursuit.cache import cache_dir as resolve_cache_dir
 from pursuit.sensing_los import los_offsets, los_table
 from pursuit.world import NEIGHBOUR_OFFSETS, VoxelMap
 
 TABLE_VERSION = 2
 NUM_RAYS = 26
+# The fields of a cached sensing table (`Sensing._cache_problem` checks a loaded file against them).
+SENSING_FIELDS = frozenset({"far_code", "far_axis", "far_plane", "near_word", "los", "los_lut"})
 LIDAR_BLOCK = 4096  # sensors per block of the LiDAR computation (see Sensing.lidar)
 _UNIT_RAYS = NEIGHBOUR_OFFSETS.double() / NEIGHBOUR_OFFSETS.double().norm(dim=-1, keepdim=True)
 # Bit b of a voxel's neighbourhood word is the occupancy of neighbour (b//9-1, b//3%3-1, b%3-1).
@@ -179,11 +181,10 @@ class Sensing:
         params = f"l{self.lidar_range:g}_v{self.visibility_range:g}_y{self.yaw_bins}_s{self.subcells}"
         name = f"sensing_{voxel_map.content_hash()}_{params}_t{TABLE_VERSION}.pt"
         self.cache_path = resolve_cache_dir(cache_dir) / name
-        self.loaded_from_cache = self.cache_path.is_file()
         start = time.perf_counter()
-        if self.loaded_from_cache:
-            tables = torch.load(self.cache_path, weights_only=True)
-        else:
+        tables = load_table(self.cache_path, self._cache_problem, "sensing")
+        self.loaded_from_cache = tables is not None
+        if tables is None:
             tables = self._build()
             atomic_torch_save(tables, self.cache_path)
         self.build_seconds = time.perf_counter() - start
@@ -192,6 +193,20 @@ class Sensing:
         far_plane[0] = math.inf
         self._tables = {**tables, "far_plane": far_plane, **self._constants()}
         self.to(device)
+
+    def _cache_problem(self, tables) -> str | None:
+        """Why a loaded sensing table is not this map's, or None (the file name holds the map's hash
+        and parameters; this checks that the content is the table's fields, typed and sized)."""
+        voxels = self.map.num_voxels
+        if not isinstance(tables, dict) or set(tables) != SENSING_FIELDS:
+            return "not a sensing table of this version"
+        if any(not isinstance(v, torch.Tensor) for v in tables.values()):
+            return "damaged (a field is not a tensor)"
+        if tables["far_code"].shape != (voxels * self.subcells**3 * self.yaw_bins, NUM_RAYS):
+            return "damaged (field 'far_code')"
+        if tables["near_word"].numel() != voxels:
+            return "damaged (field 'near_word')"
+        return None
 
     def _build(self) -> dict[str, torch.Tensor]:
         # The build is thousands of small tensor ops; intra-op threads cost them more than they give

@@ -219,3 +219,43 @@ def test_a_nan_action_is_read_as_zero_and_flagged():
         assert torch.equal(nxt[key], nxt_ref[key])
     flags = nxt["agents", "info", "nan_action"].squeeze(-1)
     assert flags.tolist() == [[False, True, False, False], [False] * 4]
+
+
+class _Hostile:
+    """A pickle that would run code on load: weights_only=True must refuse it."""
+
+    def __reduce__(self):
+        return (print, ("hostile code ran",))
+
+
+@pytest.mark.parametrize("damage", ["truncated", "hostile", "wrong_shape"])
+def test_damaged_per_map_caches_are_rebuilt_with_a_warning(tmp_path, damage, capsys, monkeypatch):
+    """Sensing, coverage and spawn tables: a cache file that is truncated, a pickle with code, or a
+    tensor of the wrong size is rebuilt (with a RuntimeWarning naming it), and the rebuilt env
+    gives the same first observation as one built on a clean cache."""
+    m = load_map("tiny")
+    planner = Planner(m)
+
+    def build():
+        sensing = Sensing(m, cache_dir=tmp_path)
+        env = PursuitEnv({"map": "tiny"}, num_envs=2, voxel_map=m, planner=planner, sensing=sensing)
+        env.set_seed(0)
+        return env.reset()["agents", "observation"]
+
+    monkeypatch.setenv("PURSUIT_CACHE_DIR", str(tmp_path))
+    clean = build()
+    files = [p for p in tmp_path.iterdir() if p.name.startswith(("sensing_", "env_coverage_", "env_starts_"))]
+    assert len(files) == 3
+    for path in files:
+        if damage == "truncated":
+            path.write_bytes(path.read_bytes()[:100])
+        elif damage == "hostile":
+            torch.save(_Hostile(), path)
+        else:
+            torch.save(torch.zeros(3, dtype=torch.int64), path)
+    with pytest.warns(RuntimeWarning) as record:
+        again = build()
+    warned = " ".join(str(w.message) for w in record)
+    assert all(p.name in warned for p in files), warned
+    assert torch.equal(clean, again)
+    assert "hostile code ran" not in capsys.readouterr().out

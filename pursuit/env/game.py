@@ -178,13 +178,21 @@ class Game:
             f"_r{self.cfg.visibility_range:g}_c{self.cfg.explore_cell_voxels}_g{self.cfg.frontier_cell_voxels}"
         )
         path = table_cache.cache_dir(t.cache_override) / f"env_starts_{t.map_hash}_{key}.pt"
-        if path.is_file():
-            try:
-                words, ratios, goals = torch.load(path, weights_only=True)
-                if words.shape == (len(self.anchors), t.num_words):
-                    return words.to(self.device), ratios.to(self.device), goals.to(self.device)
-            except (OSError, RuntimeError, EOFError, ValueError):
-                pass  # a corrupt or stale cache file is rebuilt, never trusted
+        num = len(self.anchors)
+
+        def problem(obj) -> str | None:
+            if not isinstance(obj, tuple | list) or len(obj) != 3:
+                return "not a (words, ratios, goals) triple"
+            expected = ((torch.int64, (num, t.num_words)), (torch.float32, (num,)), (torch.int64, (num, n)))
+            for part, (dtype, shape) in zip(obj, expected):
+                why = table_cache.tensor_problem(part, dtype, shape)
+                if why is not None:
+                    return why
+            return None
+
+        cached = table_cache.load_table(path, problem, "spawn-table")  # corrupt or stale: rebuilt
+        if cached is not None:
+            return tuple(x.to(self.device) for x in cached)
         words, ratios, goals = [], [], []
         for chunk in torch.split(self.anchors, 2048):  # chunked only to bound memory
             pos = t.voxel_centre(chunk).unsqueeze(-2) + self.spawn_offsets

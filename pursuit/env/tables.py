@@ -147,13 +147,11 @@ class MapTables:
         pad = self.num_words * WORD_BITS - self.num_cells
         key = f"env_coverage_{self.map_hash}_r{visibility_range:g}_c{cell_voxels}.pt"
         path = table_cache.cache_dir(self.cache_override) / key
-        coverage = None
-        if path.is_file():
-            try:
-                coverage = torch.load(path, weights_only=True)
-            except (OSError, RuntimeError, EOFError):
-                coverage = None  # a corrupt cache file is rebuilt, never trusted
-        if coverage is None or coverage.shape != (len(centres), self.num_words):
+        shape = (len(centres), self.num_words)
+        coverage = table_cache.load_table(
+            path, lambda t: table_cache.tensor_problem(t, torch.int64, shape), "coverage"
+        )
+        if coverage is None:
             coverage = _coverage_words(centres, cell_centre, visibility_range, self.num_words, pad)
             table_cache.atomic_torch_save(coverage, path)
         self.coverage = coverage.to(self.device)
