@@ -63,6 +63,10 @@ def _phase_split(env, steps: int, device) -> tuple[dict, float]:
 def _vmas(num_envs: int, device):
     from torchrl.envs.libs.vmas import VmasEnv
 
+    from pursuit.extras import require_extra
+
+    require_extra("vmas", "bench", "the VMAS reference of this benchmark")
+
     return VmasEnv(
         "simple_tag",
         num_envs=num_envs,
@@ -146,4 +150,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from pursuit.extras import MissingExtraError
+
+    try:
+        raise SystemExit(main())
+    except MissingExtraError as err:
+        raise SystemExit(f"{__file__}: {err}") from None

@@ -68,6 +68,10 @@ def reference(args, centralised: bool = True) -> float:
     critic, the target's reference) or, with ``centralised=False``, the recipe's IPPO flavour."""
     from torchrl.envs.libs.vmas import VmasEnv
 
+    from pursuit.extras import require_extra
+
+    require_extra("vmas", "bench", "the VMAS reference of this benchmark")
+
     torch.manual_seed(0)
     group = "adversary"
     env = VmasEnv(scenario="simple_tag", num_envs=args.num_envs, continuous_actions=True, max_steps=100,
@@ -182,4 +186,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from pursuit.extras import MissingExtraError
+
+    try:
+        main()
+    except MissingExtraError as err:
+        raise SystemExit(f"{__file__}: {err}") from None
