@@ -14,8 +14,9 @@ import time
 
 import torch
 
+from pursuit.maps import stage5_map
 from pursuit.planner import Planner
-from pursuit.world import VoxelMap, stage5_map
+from pursuit.world import VoxelMap
 
 
 def random_map(seed: int = 0) -> VoxelMap:

@@ -16,8 +16,8 @@ import time
 
 import torch
 
+from pursuit.maps import load_map
 from pursuit.sensing import Sensing
-from pursuit.world import load_map
 
 TARGETS = {"precompute_s": 20.0, "cache_load_s": 2.0, "table_mb": 250.0}
 

@@ -14,92 +14,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from pursuit.eval_config import SUITES, EvalConfigError, register_configs
-from pursuit.evaluate import PolicySource, evaluate_suite
+from pursuit.evaluate import evaluate_suite
 from pursuit.metrics import EPISODE_COLUMNS
+from pursuit.policies import PolicySource, checkpoint_source, scripted_source
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
-SCRIPTED = ("apf_pn", "random")
-
-
-class RandomPolicy:
-    """Uniform actions in [-1, 1] from its own generator: the floor any policy should beat."""
-
-    def __init__(self, action_shape, seed: int = 0, device="cpu"):
-        self.action_shape = tuple(action_shape)
-        self.generator = torch.Generator(device=device).manual_seed(seed)
-        self.device = device
-
-    def __call__(self, td):
-        action = torch.rand(self.action_shape, generator=self.generator, device=self.device) * 2 - 1
-        td.set(("agents", "action"), action)
-        return td
-
-
-def scripted_config(name: str, profile: str = "full") -> DictConfig:
-    """A run config (pursuit.config.Config defaults) for a policy that needs no training."""
-    from pursuit.config import Config
-
-    cfg = OmegaConf.structured(Config)
-    cfg.baseline.name = name
-    cfg.baseline.profile = profile
-    return cfg
-
-
-def scripted_source(name: str) -> PolicySource:
-    if name == "apf_pn":
-        from pursuit.baselines.apf_pn import make_apf_pn_policy
-
-        return PolicySource(
-            "apf_pn",
-            "full",
-            scripted_config("apf_pn"),
-            lambda env, env_cfg: make_apf_pn_policy(env_cfg),
-            {"baseline": "apf_pn"},
-        )
-    if name == "random":
-
-        def make(env, env_cfg):
-            return RandomPolicy(env.full_action_spec["agents", "action"].shape, device=env.device)
-
-        return PolicySource("random", "full", scripted_config("random"), make, {"baseline": "random"})
-    raise EvalConfigError(
-        f"baseline={name} is not a scripted policy ({', '.join(SCRIPTED)}); "
-        "evaluate a trained one with checkpoint=PATH"
-    )
-
-
-def checkpoint_source(path: str, device: str = "cpu") -> PolicySource:
-    """A trained policy: the checkpoint's own config rebuilds the actor, its weights are loaded."""
-    from pursuit.builders import config_from_yaml, policy_from_checkpoint
-    from pursuit.checkpoint import LAST, load_checkpoint
-
-    file = Path(path)
-    if file.is_dir():
-        file = next((c for c in (file / "checkpoints" / LAST, file / LAST) if c.is_file()), file)
-    if not file.is_file():
-        raise EvalConfigError(
-            f"checkpoint={path} is not a checkpoint file or a run dir holding checkpoints/{LAST}; "
-            "pass an existing one"
-        )
-    payload = load_checkpoint(file)
-    cfg = config_from_yaml(payload["config"])
-    blocks = cfg.baseline.blocks
-    profile = list(blocks) if blocks else str(cfg.baseline.profile)
-
-    def make(env, env_cfg):
-        policy, _ = policy_from_checkpoint(file, env=env, device=device)
-        return policy
-
-    meta = {
-        "checkpoint": str(file.resolve()),
-        "frames": payload.get("frames"),
-        "iteration": payload.get("iteration"),
-        "train_seed": cfg.get("seed"),
-        "baseline": str(cfg.baseline.name),
-    }
-    return PolicySource(str(cfg.baseline.name), profile, cfg, make, meta)
-
-
 class Tracker:
     """The run's experiment tracker (torchrl logger): per-setting scalars and the episode table."""
 
@@ -248,3 +167,13 @@ def run_app(argv: list[str]) -> int:
         else:
             os.environ["HYDRA_FULL_ERROR"] = old_full
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point (`pursuit-eval`): Hydra app over conf/eval.yaml; bad input prints one
+    line and exits 2."""
+    return run_app(sys.argv[1:] if argv is None else argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -17,38 +17,21 @@ afterwards. Outputs, in the run directory (docs/evaluation.md):
 from __future__ import annotations
 
 import json
-import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pursuit import metrics
 from pursuit.eval_config import EvalConfigError, Setting, resolve_counts, suite_settings
+from pursuit.policies import PolicySource
 
 EnvFactory = Callable[[DictConfig, Setting, int], EnvBase]
-
-
-@dataclass
-class PolicySource:
-    """A policy to evaluate, independent of where it came from (a checkpoint or a scripted baseline)."""
-
-    method: str  # the name in tables and plots
-    profile: str | list  # the observation profile the policy reads
-    config: DictConfig | None  # the full run config (pursuit.config.Config) its env is built from
-    make_policy: Callable[[EnvBase, DictConfig], Callable[[TensorDictBase], TensorDictBase]]
-    meta: dict
-
-    @property
-    def env_config(self) -> DictConfig:
-        return self.config.env
 
 
 def setting_env_config(base: DictConfig, setting: Setting, overrides: dict | None = None) -> DictConfig:
@@ -275,14 +258,3 @@ def evaluate_suite(
     metrics.write_csv(metrics.concat_tables(tables), out_dir / "episodes.csv")
     _write_json({"meta": meta, "settings": summaries}, out_dir / "summary.json")
     return summaries
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Console entry point: Hydra app over conf/eval.yaml; bad input prints one line and exits 2."""
-    from pursuit.eval_app import run_app
-
-    return run_app(sys.argv[1:] if argv is None else argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,12 +1,12 @@
 """One episode, seen: record it, then draw a 3D trajectory plot, a Z-slice tactical view and a video.
 
     record = record_episode(env, policy, max_steps)          # the one single-episode loop of pursuit
-    paths = render_record(record, env.base_env.voxel_map, out_dir)
-    paths = render_episode_artifacts("apf_pn" | "path/to/last.pt", out_dir, map_name="tiny", seed=0)
+    paths = pursuit.render_video.render_record(record, env.base_env.voxel_map, out_dir)
+    paths = pursuit.render_app.render_episode_artifacts("apf_pn" | "path/to/last.pt", out_dir, seed=0)
 
-Figures are `matplotlib.figure.Figure`s drawn by the Agg canvas, never through pyplot: no display and no
-global backend switch. The video frames are drawn by
-`pursuit.render_video`. Files written by `render_record` (docs/visualization.md):
+This module draws; it runs no policy and writes no video. Figures are `matplotlib.figure.Figure`s drawn
+by the Agg canvas, never through pyplot: no display and no global backend switch. The video frames and
+the files are `pursuit.render_video`'s. Files written by `render_record` (docs/visualization.md):
 
     trajectory_3d.png   tracks of the pursuers and the evader among translucent obstacle voxels
     z_slices.png        one panel per altitude third (low / mid / high), tracks inside that band
@@ -16,8 +16,7 @@ global backend switch. The video frames are drawn by
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -262,72 +261,3 @@ def plot_z_slices(record: EpisodeRecord, voxel_map):
     fig.suptitle(f"Z-slice tactical view: {record.title()}", fontsize=11, y=0.985)
     fig.subplots_adjust(left=0.05, right=0.99, top=0.83, bottom=0.17, wspace=0.08)
     return fig
-
-
-# ----- files ----------------------------------------------------------------------------------
-def render_record(record: EpisodeRecord, voxel_map, out_dir: str | Path, *, video=("gif", "mp4"),
-                  fps: int = 10, max_frames: int = 120, dpi: int = 110, frame_dpi: int = 80) -> dict:
-    """Write the plots, the video(s) and the record to `out_dir`; returns {artefact: Path}.
-
-    The MP4 is skipped (and absent from the result) when imageio-ffmpeg is not installed."""
-    from pursuit.render_video import episode_frames, write_gif, write_mp4
-
-    unknown = set(video) - {"gif", "mp4"}
-    if unknown:
-        raise RenderError(f"unknown video format(s) {sorted(unknown)}; use gif and/or mp4")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {}
-    for name, draw in (("trajectory_3d", plot_trajectory_3d), ("z_slices", plot_z_slices)):
-        fig = draw(record, voxel_map)
-        paths[name] = out / f"{name}.png"
-        fig.savefig(paths[name], dpi=dpi)
-    if video:
-        frames = episode_frames(record, voxel_map, max_frames=max_frames, dpi=frame_dpi)
-        if "gif" in video:
-            paths["gif"] = write_gif(frames, out / "episode.gif", fps=fps)
-        if "mp4" in video:
-            mp4 = write_mp4(frames, out / "episode.mp4", fps=fps)
-            if mp4 is not None:
-                paths["mp4"] = mp4
-    paths["record"] = out / "episode.npz"
-    record.save(paths["record"])
-    meta = {k: v for k, v in asdict(record).items() if not isinstance(v, np.ndarray)}
-    meta.update(steps=record.steps, files={k: p.name for k, p in paths.items()})
-    (out / "render_meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-    return paths
-
-
-def policy_source(spec):
-    """A `pursuit.evaluate.PolicySource` from itself, a scripted baseline name or a checkpoint path."""
-    from pursuit.eval_app import SCRIPTED, checkpoint_source, scripted_source
-
-    if not isinstance(spec, str | Path):
-        return spec
-    return scripted_source(str(spec)) if str(spec) in SCRIPTED else checkpoint_source(str(spec))
-
-
-def render_episode_artifacts(source, out_dir: str | Path, *, map_name: str | None = None, seed: int = 0,
-                             stage: int = 5, env_overrides: dict | None = None, deterministic: bool = True,
-                             device="cpu", **render_kwargs) -> dict:
-    """Run one episode of `source` (a PolicySource, "apf_pn", or a checkpoint file / run dir) and write
-    its artefacts to `out_dir` (see `render_record`). The env is the policy's own evaluation env (no
-    gate), on `map_name` (default: the policy's map) at curriculum `stage`, seeded with `seed`."""
-    from pursuit.eval_config import Setting
-    from pursuit.evaluate import make_eval_env, setting_env_config
-
-    source = policy_source(source)
-    env_setting = {"stage": int(stage)}
-    if map_name is not None:
-        env_setting["map"] = str(map_name)
-    setting = Setting("render", None, env_setting)
-    env_cfg = setting_env_config(source.env_config, setting, env_overrides)
-    env = make_eval_env(source.config, env_cfg, setting, 1, device=device)
-    try:
-        policy = source.make_policy(env, env_cfg)
-        env.set_seed(int(seed))
-        record = record_episode(env, policy, int(env_cfg.max_steps), deterministic=deterministic,
-                                method=source.method, seed=int(seed))
-        return render_record(record, env.base_env.voxel_map, out_dir, **render_kwargs)
-    finally:
-        env.close()

@@ -6,7 +6,7 @@
 
 Arguments are `key=value` pairs over `RenderAppConfig` (the same spelling as `pursuit-eval`:
 `checkpoint=`, `baseline=`, `env.<key>=`, `tracker.backend=`). The policy is built the way
-`pursuit-eval` builds it (`pursuit.eval_app.checkpoint_source` / `scripted_source`), in its own
+`pursuit-eval` builds it (`pursuit.policies.checkpoint_source` / `scripted_source`), in its own
 evaluation env (no gate). Outputs go to `out` (default `outputs/render/<method>_<map>_s<seed>/<time>`)
 and, unless `tracker.backend=none`, to the tracker (wandb offline by default).
 """
@@ -58,7 +58,7 @@ def parse_args(argv: list[str]):
 
 
 def _source(cfg):
-    from pursuit.eval_app import checkpoint_source, scripted_source
+    from pursuit.policies import checkpoint_source, scripted_source
 
     if cfg.checkpoint:
         return checkpoint_source(cfg.checkpoint, cfg.device)
@@ -91,7 +91,6 @@ def log_to_tracker(tracker, paths: dict) -> None:
 
 def run(cfg) -> dict:
     from pursuit.eval_app import Tracker
-    from pursuit.render import render_episode_artifacts
 
     source = _source(cfg)
     map_name = cfg.map or str(source.env_config.map)
@@ -123,3 +122,32 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def render_episode_artifacts(source, out_dir: str | Path, *, map_name: str | None = None, seed: int = 0,
+                             stage: int = 5, env_overrides: dict | None = None, deterministic: bool = True,
+                             device="cpu", **render_kwargs) -> dict:
+    """Run one episode of `source` (a PolicySource, "apf_pn", or a checkpoint file / run dir) and write
+    its artefacts to `out_dir` (see `render_record`). The env is the policy's own evaluation env (no
+    gate), on `map_name` (default: the policy's map) at curriculum `stage`, seeded with `seed`."""
+    from pursuit.eval_config import Setting
+    from pursuit.evaluate import make_eval_env, setting_env_config
+    from pursuit.policies import policy_source
+    from pursuit.render import record_episode
+    from pursuit.render_video import render_record
+
+    source = policy_source(source)
+    env_setting = {"stage": int(stage)}
+    if map_name is not None:
+        env_setting["map"] = str(map_name)
+    setting = Setting("render", None, env_setting)
+    env_cfg = setting_env_config(source.env_config, setting, env_overrides)
+    env = make_eval_env(source.config, env_cfg, setting, 1, device=device)
+    try:
+        policy = source.make_policy(env, env_cfg)
+        env.set_seed(int(seed))
+        record = record_episode(env, policy, int(env_cfg.max_steps), deterministic=deterministic,
+                                method=source.method, seed=int(seed))
+        return render_record(record, env.base_env.voxel_map, out_dir, **render_kwargs)
+    finally:
+        env.close()

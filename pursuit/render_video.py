@@ -8,6 +8,8 @@ figure is drawn once and its artists are moved frame by frame, so a frame costs 
 
 from __future__ import annotations
 
+import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from pursuit.render import EVADER_COLOUR, PURSUER_COLOURS, EpisodeRecord
+from pursuit.render import (
+    EVADER_COLOUR,
+    PURSUER_COLOURS,
+    EpisodeRecord,
+    RenderError,
+    plot_trajectory_3d,
+    plot_z_slices,
+)
 
 TAIL_SECONDS = 4.0  # how much of each track trails behind an agent
 
@@ -145,3 +154,35 @@ def write_mp4(frames: list[np.ndarray], path: str | Path, *, fps: int = 10) -> P
         for frame in frames:
             writer.append_data(frame)
     return path
+
+
+# ----- files ----------------------------------------------------------------------------------
+def render_record(record: EpisodeRecord, voxel_map, out_dir: str | Path, *, video=("gif", "mp4"),
+                  fps: int = 10, max_frames: int = 120, dpi: int = 110, frame_dpi: int = 80) -> dict:
+    """Write the plots, the video(s) and the record to `out_dir`; returns {artefact: Path}.
+
+    The MP4 is skipped (and absent from the result) when imageio-ffmpeg is not installed."""
+    unknown = set(video) - {"gif", "mp4"}
+    if unknown:
+        raise RenderError(f"unknown video format(s) {sorted(unknown)}; use gif and/or mp4")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for name, draw in (("trajectory_3d", plot_trajectory_3d), ("z_slices", plot_z_slices)):
+        fig = draw(record, voxel_map)
+        paths[name] = out / f"{name}.png"
+        fig.savefig(paths[name], dpi=dpi)
+    if video:
+        frames = episode_frames(record, voxel_map, max_frames=max_frames, dpi=frame_dpi)
+        if "gif" in video:
+            paths["gif"] = write_gif(frames, out / "episode.gif", fps=fps)
+        if "mp4" in video:
+            mp4 = write_mp4(frames, out / "episode.mp4", fps=fps)
+            if mp4 is not None:
+                paths["mp4"] = mp4
+    paths["record"] = out / "episode.npz"
+    record.save(paths["record"])
+    meta = {k: v for k, v in asdict(record).items() if not isinstance(v, np.ndarray)}
+    meta.update(steps=record.steps, files={k: p.name for k, p in paths.items()})
+    (out / "render_meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return paths

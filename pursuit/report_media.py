@@ -46,7 +46,7 @@ def episodes_section(
 ) -> list[str]:
     """Render one Stage-5 episode per method into `out_dir/episodes/<method>/` and return the
     Markdown that embeds its Z-slice view, 3D trajectory and GIF."""
-    from pursuit.render import render_episode_artifacts
+    from pursuit.render_app import render_episode_artifacts
 
     md = ["## One episode per method", "", f"Stage 5 on `{map_name}`, seed {seed}, deterministic policy.", ""]
     for method, source in method_sources(runs).items():

@@ -14,7 +14,7 @@ import os
 import zipfile
 import zlib
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
@@ -215,30 +215,4 @@ def _largest_component(free: torch.Tensor) -> torch.Tensor:
     return labels == values[counts.argmax()]
 
 
-# The generators live in `pursuit.maps` and are re-exported here so that `pursuit.world` is the one
-# import for maps. A lazy module attribute (PEP 562) rather than a bottom import: `pursuit.maps`
-# imports `VoxelMap` from here, and a bottom import broke `import pursuit.maps` done first.
-if TYPE_CHECKING:
-    from pursuit.maps import ZERO_SHOT_MAPS, load_map, stage5_map, tiny_map, urban_canyon
-
-_MAP_EXPORTS = ("ZERO_SHOT_MAPS", "load_map", "stage5_map", "tiny_map", "urban_canyon")
-
-
-def __getattr__(name: str):
-    if name in _MAP_EXPORTS:
-        from pursuit import maps
-
-        return getattr(maps, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-__all__ = [
-    "NEIGHBOUR_OFFSETS",
-    "MapFormatError",
-    "VoxelMap",
-    "ZERO_SHOT_MAPS",
-    "load_map",
-    "stage5_map",
-    "tiny_map",
-    "urban_canyon",
-]
+__all__ = ["NEIGHBOUR_OFFSETS", "MapFormatError", "VoxelMap"]

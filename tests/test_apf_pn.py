@@ -113,8 +113,8 @@ def test_policy_module_writes_agent_actions_and_rejects_masked_observations():
 def test_captures_a_slow_evader_in_open_space(tmp_path):
     pytest.importorskip("pursuit.sensing", reason="the env needs pursuit.sensing")
     from pursuit.env import PursuitEnv
-    from pursuit.eval_app import RandomPolicy
     from pursuit.evaluate import run_episodes
+    from pursuit.policies import RandomPolicy
     from pursuit.world import VoxelMap
 
     occupied = np.zeros((16, 16, 6), dtype=bool)

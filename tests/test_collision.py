@@ -17,10 +17,11 @@ from pursuit.env import PursuitEnv
 from pursuit.env.dynamics import pursuer_events
 from pursuit.env.layout import OBS_LAYOUT
 from pursuit.env.tables import MapTables
+from pursuit.maps import load_map
 from pursuit.planner import Planner
 from pursuit.sensing import Sensing
 from pursuit.transforms import VisibilityGate
-from pursuit.world import VoxelMap, load_map
+from pursuit.world import VoxelMap
 
 VOXEL = 6.0
 

@@ -15,9 +15,10 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from pursuit import metrics
-from pursuit.eval_app import CONF_DIR, RandomPolicy, scripted_source
+from pursuit.eval_app import CONF_DIR, main
 from pursuit.eval_config import EvalConfigError, register_configs, resolve_counts, suite_settings
-from pursuit.evaluate import PolicySource, evaluate_suite, main, run_episodes
+from pursuit.evaluate import evaluate_suite, run_episodes
+from pursuit.policies import PolicySource, RandomPolicy, scripted_source
 
 SPEC_SWEEPS = {  # SPEC §9, typed in by hand from the table
     "main": ("none", [None], 500, 3),

@@ -168,7 +168,7 @@ def save_untrained_checkpoint(directory: Path) -> Path:
 
 
 def test_render_from_a_checkpoint(tmp_path):
-    from pursuit.render import render_episode_artifacts
+    from pursuit.render_app import render_episode_artifacts
 
     save_untrained_checkpoint(tmp_path / "run")
     paths = render_episode_artifacts(str(tmp_path / "run"), tmp_path / "out", seed=1, stage=1,

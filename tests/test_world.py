@@ -17,17 +17,17 @@ from hypothesis import strategies as st
 from scipy import ndimage
 
 from pursuit.map_cli import main as map_cli_main
-from pursuit.maps import DEFAULT_STAGE5_SEED, NAMED_MAPS, UnknownMapError
-from pursuit.world import (
-    NEIGHBOUR_OFFSETS,
+from pursuit.maps import (
+    DEFAULT_STAGE5_SEED,
+    NAMED_MAPS,
     ZERO_SHOT_MAPS,
-    MapFormatError,
-    VoxelMap,
+    UnknownMapError,
     load_map,
     stage5_map,
     tiny_map,
     urban_canyon,
 )
+from pursuit.world import NEIGHBOUR_OFFSETS, MapFormatError, VoxelMap
 
 REPO = Path(__file__).resolve().parent.parent
 

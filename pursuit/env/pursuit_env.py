@@ -70,7 +70,7 @@ class PursuitEnv(EnvBase):
         self.num_envs = num_envs
         self.n_agents = cfg.num_pursuers
         if voxel_map is None:
-            from pursuit.world import load_map
+            from pursuit.maps import load_map
 
             voxel_map = load_map(cfg.map)
         self.voxel_map = voxel_map
