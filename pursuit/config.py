@@ -11,12 +11,26 @@ and the trainer share one set of defaults.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from pursuit.env.config import STAGES, EnvConfig
 from pursuit.env.layout import BLOCKS, PROFILES
+
+
+def _conf_dir() -> Path:
+    """The Hydra config folder: `conf/` beside the package in a clone or an editable install, and
+    `pursuit/conf/` inside an installed wheel (pyproject maps the top-level conf/ there)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "conf", here.parent / "conf"):
+        if (candidate / "config.yaml").is_file():
+            return candidate
+    return here.parent / "conf"
+
+
+CONF_DIR = _conf_dir()  # the one definition; apps, launchers and tests import it
 
 
 class ConfigError(ValueError):

@@ -13,12 +13,13 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from pursuit.config import CONF_DIR
 from pursuit.eval_config import SUITES, EvalConfigError, register_configs
 from pursuit.evaluate import evaluate_suite
 from pursuit.metrics import EPISODE_COLUMNS
 from pursuit.policies import PolicySource, checkpoint_source, scripted_source
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+
 class Tracker:
     """The run's experiment tracker (torchrl logger): per-setting scalars and the episode table."""
 

@@ -35,6 +35,7 @@ from tqdm import tqdm
 from pursuit import checkpoint as ckpt
 from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_stage, signature
 from pursuit.cli_args import is_pursuit_error
+from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
 from pursuit.curriculum import Curriculum, PeriodOutcomes
 from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
@@ -292,7 +293,7 @@ def env_generators(env) -> dict[str, torch.Generator]:
 
 # An absolute path: Hydra resolves a relative one against the package (`pkg://`), and conf/ lives
 # beside the package, not inside it.
-CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+CONF_DIR = str(CONF_PATH)  # Hydra takes a str; pursuit.config.CONF_DIR is the one definition
 
 
 @hydra.main(version_base=None, config_path=CONF_DIR, config_name="config")

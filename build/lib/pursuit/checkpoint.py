@@ -1,0 +1,189 @@
+"""Training checkpoints: atomic save, ``weights_only`` load, and a compatibility check.
+
+A checkpoint is a plain dict of tensors, state dicts and Python values, so it loads with
+``torch.load(weights_only=True)`` (no pickled code runs on load). The config is stored as a yaml
+string. Keys:
+
+- ``format``: :data:`FORMAT_VERSION`; ``iteration``, ``frames``;
+- ``config``: the resolved config as yaml; ``compat``: the shapes the weights need (see
+  :func:`compatibility_signature`);
+- ``policy``, ``critic``, ``loss``, ``optimizer``, ``scheduler``: state dicts;
+- ``curriculum``: :meth:`pursuit.curriculum.Curriculum.state_dict`; ``rng``: :func:`rng_state`;
+- ``logger``: the tracker's resumable state (may be absent);
+- ``digest``: SHA-256 over every value above (:func:`payload_digest`), written at save and checked
+  at load, so a flipped byte inside a tensor is refused with one line instead of loading as a
+  garbage policy (a zip's own CRC is not verified by ``torch.load``). Format 1 files, written
+  before digests, load unverified.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import random
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pursuit.cache import atomic_torch_save
+
+FORMAT_VERSION = 2  # 2: with a digest
+READABLE_FORMATS = (1, 2)
+LAST = "last.pt"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used here; the message names the file and the fix."""
+
+
+def save_checkpoint(payload: dict, directory: str | Path, iteration: int, keep: int = 3,
+                    periodic: bool = True) -> Path:
+    """Write ``last.pt`` (and ``iter_<n>.pt`` when ``periodic``) atomically; keep the newest
+    ``keep`` periodic files. Returns the path of ``last.pt``. ``last.pt`` is written first, so a
+    kill between the two writes never leaves it older than the newest ``iter_<n>.pt``."""
+    directory = Path(directory)
+    payload = {k: v for k, v in payload.items() if k not in ("format", "digest")}
+    payload = {"format": FORMAT_VERSION, **payload}
+    payload["digest"] = payload_digest(payload)
+    atomic_torch_save(payload, directory / LAST)
+    if periodic and keep > 0:
+        atomic_torch_save(payload, directory / f"iter_{iteration:07d}.pt")
+        for old in sorted(directory.glob("iter_*.pt"))[:-keep]:
+            old.unlink()
+    return directory / LAST
+
+
+def payload_digest(payload: dict) -> str:
+    """SHA-256 hex digest of a checkpoint's content: every key path, tensor (dtype, shape, bytes)
+    and plain value, in sorted key order; the ``digest`` entry itself is left out."""
+    h = hashlib.sha256()
+
+    def feed(path: str, value) -> None:
+        if isinstance(value, torch.Tensor):
+            t = value.detach().cpu().contiguous()
+            h.update(f"{path}:{t.dtype}:{tuple(t.shape)}:".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        elif isinstance(value, dict):
+            for key in sorted(value, key=repr):
+                if not (path == "" and key == "digest"):
+                    feed(f"{path}/{key!r}", value[key])
+        elif isinstance(value, list | tuple):
+            h.update(f"{path}:{type(value).__name__}{len(value)}:".encode())
+            for i, item in enumerate(value):
+                feed(f"{path}[{i}]", item)
+        else:
+            h.update(f"{path}={value!r};".encode())
+
+    feed("", payload)
+    return h.hexdigest()
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """Load a checkpoint with ``weights_only=True`` and verify its digest. A missing, truncated,
+    corrupted or foreign file raises one `CheckpointError` line naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist; pass an existing file or run dir "
+                              f"to train.resume, or train.resume=auto")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - truncated zips, text files, pickles with code: all unusable
+        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {first_line[:120]}); "
+                              f"pick another checkpoint (e.g. an earlier iter_*.pt)") from None
+    if not isinstance(payload, dict) or payload.get("format") not in READABLE_FORMATS:
+        raise CheckpointError(f"checkpoint {path} is not a pursuit checkpoint (format {FORMAT_VERSION}); "
+                              f"pick another file")
+    if payload["format"] >= 2 and payload.get("digest") != payload_digest(payload):
+        raise CheckpointError(f"checkpoint {path} is corrupted (its content does not match its digest); "
+                              f"pick another checkpoint (e.g. an earlier iter_*.pt)")
+    return payload
+
+
+def compatibility_signature(cfg, obs_dim: int, state_dim: int, n_agents: int, action_dim: int) -> dict:
+    """What a set of weights fixes: tensor sizes and the network architecture."""
+    return {
+        "obs_dim": int(obs_dim),
+        "state_dim": int(state_dim),
+        "n_agents": int(n_agents),
+        "action_dim": int(action_dim),
+        "model": cfg.model.name,
+        "actor_cells": [int(c) for c in cfg.model.actor_cells],
+        "critic_cells": [int(c) for c in cfg.model.critic_cells],
+        "gru_hidden": int(cfg.model.gru_hidden) if cfg.model.name == "gru" else None,
+        "gru_layers": int(cfg.model.gru_layers) if cfg.model.name == "gru" else None,
+        "critic": cfg.algorithm.critic,
+        "value_norm": cfg.algorithm.value_norm,
+    }
+
+
+def check_compatible(payload: dict, current: dict, path: str | Path = "checkpoint") -> None:
+    """Raise one line naming the first setting where the checkpoint and this config disagree."""
+    saved = payload.get("compat", {})
+    for key, value in current.items():
+        if saved.get(key) != value:
+            baseline = payload.get("baseline", "?")
+            raise CheckpointError(
+                f"checkpoint {path} does not fit this config: {key} is {saved.get(key)!r} there but "
+                f"{value!r} here; train with the checkpoint's settings (it was baseline={baseline}) "
+                f"or start without train.resume"
+            )
+
+
+def resolve_resume(resume: str | None, output_dir: str | Path, baseline: str, seed: int) -> Path | None:
+    """Map ``train.resume`` to a checkpoint file.
+
+    ``None``: no resume. A file: itself. A directory: its ``checkpoints/last.pt`` (or ``last.pt``).
+    ``"auto"``: the newest ``last.pt`` of an earlier run of the same baseline and seed among the
+    sibling run dirs of ``output_dir`` (Hydra's run dirs of one baseline+seed, or the job dirs of one
+    sweep); None when there is none, so ``auto`` is also safe for a first launch.
+    """
+    if resume is None or resume == "":
+        return None
+    if resume == "auto":
+        candidates = []
+        for last in Path(output_dir).parent.glob(f"*/checkpoints/{LAST}"):
+            try:
+                payload = torch.load(last, map_location="cpu", weights_only=True)
+            except Exception:  # noqa: BLE001 - an unreadable sibling is skipped, not fatal
+                continue
+            if payload.get("baseline") == baseline and payload.get("seed") == seed:
+                candidates.append(last)
+        return max(candidates, key=lambda p: p.stat().st_mtime, default=None)
+    path = Path(resume)
+    if path.is_dir():
+        for candidate in (path / "checkpoints" / LAST, path / LAST):
+            if candidate.is_file():
+                return candidate
+        raise CheckpointError(f"train.resume={resume}: the directory holds no checkpoints/{LAST}; "
+                              f"pass a checkpoint file")
+    if not path.is_file():
+        raise CheckpointError(f"train.resume={resume} does not exist; pass an existing checkpoint file, "
+                              f"a run dir, or train.resume=auto")
+    return path
+
+
+def rng_state(generators: dict[str, torch.Generator] | None = None) -> dict:
+    """Every random state the trainer draws from, as tensors and Python values: the global torch,
+    numpy and Python states and each named generator (the env's own, say)."""
+    np_state = np.random.get_state()
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy": {"keys": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
+                  "has_gauss": int(np_state[3]), "cached_gaussian": float(np_state[4])},
+        "python": random.getstate(),
+    }
+    state["generators"] = {name: g.get_state() for name, g in (generators or {}).items()}
+    return state
+
+
+def restore_rng_state(state: dict, generators: dict[str, torch.Generator] | None = None) -> None:
+    torch.set_rng_state(state["torch"])
+    np_state = state["numpy"]
+    np.random.set_state(("MT19937", np_state["keys"].numpy().astype(np.uint32), np_state["pos"],
+                         np_state["has_gauss"], np_state["cached_gaussian"]))
+    version, internal, gauss = state["python"]
+    random.setstate((version, tuple(internal), gauss))
+    for name, generator in (generators or {}).items():
+        if name in state["generators"]:
+            generator.set_state(state["generators"][name])

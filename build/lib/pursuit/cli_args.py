@@ -1,0 +1,65 @@
+"""`key=value` command-line arguments checked against a structured (dataclass) schema.
+
+For the small non-Hydra apps (`pursuit-render`, `pursuit-export`): a typo'd key, a wrong type or an
+argument that is not `key=value` becomes one `error_cls` line that names it and lists the keys.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections.abc import Callable
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+
+def parse_key_values(schema_cls, argv: list[str], error_cls: type[Exception], example: str) -> DictConfig:
+    schema = OmegaConf.structured(schema_cls)
+    for arg in argv:
+        if "=" not in arg or arg.startswith("="):
+            raise error_cls(f"argument {arg!r} is not key=value; e.g. {example}")
+    try:
+        return OmegaConf.merge(schema, OmegaConf.from_dotlist(list(argv)))
+    except OmegaConfBaseException as err:
+        key = getattr(err, "full_key", None) or "?"
+        first = str(err).splitlines()[0]
+        raise error_cls(f"bad argument {key}: {first}; keys: {', '.join(schema.keys())}") from None
+
+
+def is_pursuit_error(exc: BaseException) -> bool:
+    """A pursuit ValueError subclass is bad input, reported on one line; a library's own
+    ValueError is a bug to see in full."""
+    return isinstance(exc, ValueError) and type(exc).__module__.startswith("pursuit")
+
+
+def print_error(prog: str, err: BaseException) -> int:
+    """Print `err` to stderr on one line after `prog: ` and return the exit code 2."""
+    text = re.sub(r"\s+", " ", str(err)).strip()
+    print(f"{prog}: {text}", file=sys.stderr)
+    return 2
+
+
+def run_cli(prog: str, doc: str, argv: list[str] | None, body: Callable[[list[str]], str],
+            missing_extra: str | None = None) -> int:
+    """The shared ``main`` of the small apps: ``--help`` prints ``doc``; ``body(argv)`` does the work
+    and returns the line to print; bad input (a pursuit ``ValueError``) becomes one line and exit
+    code 2. With ``missing_extra``, an ``ImportError`` names that pip extra instead of a traceback."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a in ("-h", "--help") for a in argv):
+        print(doc)
+        return 0
+    try:
+        message = body(argv)
+    except ImportError as err:
+        if missing_extra is None:
+            raise
+        print(f"{prog}: {err.name or err} is missing; install the extra: pip install -e '.[{missing_extra}]'",
+              file=sys.stderr)
+        return 2
+    except ValueError as err:
+        if not is_pursuit_error(err):
+            raise  # a library's own ValueError is a bug to see in full
+        return print_error(prog, err)
+    print(f"{prog}: {message}")
+    return 0

@@ -1,0 +1,25 @@
+# @package _global_
+# The paper's experiment at CPU scale (docs/results.md): one run climbs the curriculum 1 -> 5 on
+# one core and keeps training at Stage 5 until its time limit. The same preset for every learned
+# baseline; only `baseline=` and `seed=` change between runs. Chosen once, before any run:
+# - promotion by success is the normal path: the recent training success (sampled actions, the
+#   last 200 episodes) reaching 0.75; a stage that does not get there in 1.5 M frames is left
+#   anyway (the fallback), so the climb ends by 6 M frames: within the 60-minute target at the
+#   ~1,700 frames/s one core trains with a second run beside it (docs/results.md);
+# - a constant lr (a schedule over total_frames would decay on a clock the time limit cuts);
+# - 90 minutes in all, leaving Stage 5 at least half an hour whatever the climb took.
+# The train log prints each promotion with its frame count, minutes and cause.
+defaults:
+  - override /logger: csv
+
+train:
+  time_limit_min: 90
+  total_frames: 1000000000
+  lr_schedule: constant
+  threads: 1
+  curriculum:
+    start_stage: 1
+    final_stage: 5
+    promote_success: 0.75
+    window: 200
+    stage_frames: 1500000

@@ -1,0 +1,2 @@
+# torchrl CSVLogger: one csv per metric under <output dir>/csv/<run name>/scalars/.
+backend: csv

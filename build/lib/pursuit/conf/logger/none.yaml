@@ -1,0 +1,2 @@
+# No tracker: metrics go to the progress bar only.
+backend: none

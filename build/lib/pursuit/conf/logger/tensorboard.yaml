@@ -1,0 +1,2 @@
+# torchrl TensorboardLogger: event files under <output dir>/tensorboard/ (needs the `tensorboard` extra).
+backend: tensorboard

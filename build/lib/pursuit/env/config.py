@@ -1,0 +1,218 @@
+"""The `env` node of the Hydra config: every setting of the game, with SPEC defaults.
+
+This dataclass is the schema (registered with Hydra's ConfigStore in `pursuit.config`) and the
+single source of defaults: `PursuitEnv()` with no config uses exactly these values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+# SPEC §7: evader speed (m/s), capture radius (m), visibility gate tau (None = no gate).
+STAGES: dict[int, tuple[float, float, float | None]] = {
+    1: (6.0, 12.0, None),
+    2: (7.0, 10.0, None),
+    3: (8.0, 8.0, 0.45),
+    4: (8.5, 8.0, 0.60),
+    5: (9.0, 8.0, 0.70),
+}
+
+# SPEC §7: the visibility gate opens at the latest after this many episode steps.
+GATE_TIMEOUT_STEPS = 1500
+
+
+@dataclass
+class RewardConfig:
+    """Weights of SPEC §6. The values are project choices (the paper gives none); see
+    docs/environment.md for why each has its size."""
+
+    lambda_dir: float = 0.1  # per metre of closing; a full-speed approach earns ~0.08 per step
+    lambda_cap: float = 10.0  # team capture bonus, split by the CGCA shares
+    lambda_qual: float = 2.0  # capture quality (encirclement), paid at capture
+    lambda_col: float = 1.0  # obstacle hit, teammate hit, shield trigger (per event)
+    lambda_imp: float = 1.0  # impact speed / 8 m/s on a crash
+    lambda_lazy: float = 0.005  # within 60 m and not closing
+    # The coverage term (docs/spec.md §6): per unit of explored-space ratio that a pursuer's own
+    # coverage adds to the team's explored mask. 0 here, the paper's equation exactly; pursuit-train
+    # sets it for every learned baseline (conf/config.yaml), since the paper's terms pay nothing
+    # beyond 80 m of the evader and nothing in them rewards search (docs/training.md).
+    lambda_explore: float = 0.0
+    alpha_p: float = 1.0
+    alpha_v: float = 0.1
+    alpha_r: float = 1.0
+    d0: float = 20.0
+    eps: float = 1e-6
+
+
+@dataclass
+class EnvConfig:
+    map: str = "stage5"  # "stage5", a zero-shot name ("canyon_0.08" … "canyon_0.24"), "tiny", or a .npz path
+    stage: int = 5  # curriculum stage 1-5: sets evader speed and capture radius unless given below
+    num_pursuers: int = 4
+    evader_speed: float | None = None  # m/s; None takes the stage's
+    capture_radius: float | None = None  # m; None takes the stage's
+    yaw_rate_max: float = 0.8  # rad/s, omega-bar
+    max_speed: tuple[float, float, float] = (8.0, 4.0, 3.0)  # body-frame |v_x|, |v_y|, |v_z| bounds
+    visibility_range: float = 60.0
+    lidar_range: float = 30.0
+    dt: float = 0.1
+    max_steps: int = 3000
+    evader_policy: str = "repulsive"  # repulsive | geodesic | random
+    guidance: str = "geodesic"  # geodesic | euclidean
+    credit: str = "cgca"  # cgca | no_gate
+    crash_terminates: bool = True
+    team_crash_distance: float = 2.0
+    # What a collision is (docs/environment.md, "Collisions"): "shield" (the paper's unified term:
+    # an obstacle hit, a teammate hit, or an exact clearance under shield_distance) or "voxel" (the
+    # earlier reading: only entering an occupied voxel or a teammate hit; the shield a penalty).
+    collision: str = "shield"
+    # m. Project choice by a geometric rule: half a voxel (a voxel centre beside a wall is 3.0 m
+    # from it) minus one step at full forward speed (8 m/s x 0.1 s), 3.0 - 0.8 = 2.2 m, so a
+    # pursuer on a voxel centre line beside a wall is a whole step away from a trigger.
+    shield_distance: float = 2.2
+    # With collision: voxel, when the shield counts as an event (1_shield of SPEC §6): "inside",
+    # every step a pursuer is within shield_distance (LiDAR minimum); "entry", only the onset.
+    # With collision: shield a trigger ends the pursuer's flight, so both read the same.
+    shield_event: str = "inside"
+    frontier_period: int = 50  # steps between frontier goal reassignments
+    memory_horizon: int = 100  # steps a sighting keeps a pursuer in tracking mode
+    # Project choices of the env helper (docs/environment.md explains each):
+    frontier_min_angle_deg: float = 45.0  # angular suppression between teammates' goal bearings
+    frontier_reach_distance: float = 12.0  # m: a goal this close counts as reached -> reassign
+    explore_cell_voxels: int = 3  # edge of the coarse exploration cells, in voxels (3 -> 18 m)
+    frontier_cell_voxels: int = 6  # edge of the frontier goal cells, in voxels (6 -> 36 m)
+    explore_period: int = 4  # steps between explored-mask updates of a sub-env
+    team_spawn_spacing: float = 24.0  # m: side of the team's starting square (pursuers in 4 clear voxels)
+    evader_spawn_min_distance: float = 12.0  # m (2 voxels, SPEC); raised to 2 x capture radius
+    # m: the evader spawns at most this far from the nearest pursuer; None: anywhere (a curriculum
+    # knob; docs/environment.md has the measured effect of 60 m at Stage 1)
+    evader_spawn_max_distance: float | None = None
+    evader_obstacle_distance: float = 12.0  # m: the repulsive evader pushes off obstacles nearer
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def stage_values(self) -> tuple[float, float, float | None]:
+        """(evader speed, capture radius, gate tau) after applying overrides to the stage table."""
+        if self.stage not in STAGES:
+            raise ValueError(f"env.stage must be one of {sorted(STAGES)}, got {self.stage}")
+        speed, radius, tau = STAGES[self.stage]
+        return (
+            speed if self.evader_speed is None else float(self.evader_speed),
+            radius if self.capture_radius is None else float(self.capture_radius),
+            tau,
+        )
+
+
+class EnvConfigError(ValueError):
+    """An env setting that cannot be used; the message names the key and what is allowed."""
+
+
+_CHOICES = {
+    "evader_policy": ("repulsive", "geodesic", "random"),
+    "guidance": ("geodesic", "euclidean"),
+    "credit": ("cgca", "no_gate"),
+    "shield_event": ("inside", "entry"),
+    "collision": ("shield", "voxel"),
+}
+
+
+def resolve_env_config(config: EnvConfig | dict | DictConfig | None) -> EnvConfig:
+    """An `EnvConfig` from None (SPEC defaults), an EnvConfig, a dict or a DictConfig.
+
+    Dicts and DictConfigs are merged onto the schema, so a misspelt key or a wrongly typed value
+    raises one `EnvConfigError` line naming it."""
+    if config is None:
+        cfg = EnvConfig()
+    elif isinstance(config, EnvConfig):
+        cfg = config
+    elif isinstance(config, dict | DictConfig):
+        try:
+            merged = OmegaConf.merge(OmegaConf.structured(EnvConfig), config)
+            cfg = OmegaConf.to_object(merged)
+        except OmegaConfBaseException as err:
+            first = str(err).splitlines()[0]
+            key = getattr(err, "full_key", None)
+            where = f"env.{key}: " if key else ""
+            raise EnvConfigError(
+                f"bad env config: {where}{first}; see pursuit/env/config.py for the keys"
+            ) from None
+    else:
+        raise EnvConfigError(
+            f"env config must be None, an EnvConfig, a dict or a DictConfig, got {type(config)}"
+        )
+    _validate(cfg)
+    return cfg
+
+
+def first_non_finite(node, prefix: str = "") -> tuple[str, float] | None:
+    """(dotted key, value) of the first NaN or ±inf float in a nested config (dataclass, dict,
+    DictConfig, list), or None. One structural check instead of a special case per setting."""
+    if dataclasses.is_dataclass(node) and not isinstance(node, type):
+        node = {f.name: getattr(node, f.name) for f in dataclasses.fields(node)}
+    elif isinstance(node, DictConfig):
+        node = OmegaConf.to_container(node, resolve=True)
+    if isinstance(node, dict):
+        items = node.items()
+    else:
+        items = enumerate(node) if isinstance(node, list | tuple) else ()
+    for key, value in items:
+        name = f"{prefix}[{key}]" if isinstance(key, int) else (f"{prefix}.{key}" if prefix else str(key))
+        if isinstance(value, float) and not math.isfinite(value):
+            return name, value
+        if isinstance(value, dict | list | tuple | DictConfig) or (
+            dataclasses.is_dataclass(value) and not isinstance(value, type)
+        ):
+            found = first_non_finite(value, name)
+            if found is not None:
+                return found
+    return None
+
+
+def _validate(cfg: EnvConfig) -> None:
+    bad = first_non_finite(cfg, "env")
+    if bad is not None:
+        raise EnvConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
+    for key, allowed in _CHOICES.items():
+        if getattr(cfg, key) not in allowed:
+            raise EnvConfigError(f"env.{key} must be one of {list(allowed)}, got {getattr(cfg, key)!r}")
+    if cfg.stage not in STAGES:
+        raise EnvConfigError(f"env.stage must be one of {sorted(STAGES)}, got {cfg.stage}")
+    if cfg.num_pursuers != 4:
+        raise EnvConfigError(
+            f"env.num_pursuers must be 4 (the 83-D layout has a 4-way ID and 3 teammates), "
+            f"got {cfg.num_pursuers}"
+        )
+    if len(cfg.max_speed) != 3 or min(cfg.max_speed) <= 0:
+        raise EnvConfigError(
+            f"env.max_speed must be 3 positive speeds (v_x, v_y, v_z), got {list(cfg.max_speed)}"
+        )
+    positive = (
+        "yaw_rate_max",
+        "visibility_range",
+        "lidar_range",
+        "dt",
+        "max_steps",
+        "frontier_period",
+        "memory_horizon",
+        "explore_cell_voxels",
+        "frontier_cell_voxels",
+        "shield_distance",
+        "team_crash_distance",
+    )
+    for key in positive:
+        if not getattr(cfg, key) > 0:
+            raise EnvConfigError(f"env.{key} must be positive, got {getattr(cfg, key)}")
+    if cfg.evader_spawn_max_distance is not None and cfg.evader_spawn_max_distance <= 0:
+        raise EnvConfigError(
+            f"env.evader_spawn_max_distance must be positive (null: anywhere), "
+            f"got {cfg.evader_spawn_max_distance}"
+        )
+    speed, radius, _ = cfg.stage_values()
+    if speed < 0 or radius <= 0:
+        raise EnvConfigError(
+            f"env.evader_speed must be >= 0 and env.capture_radius > 0, got {speed}, {radius}"
+        )

@@ -1,0 +1,417 @@
+"""The game as one function of state and action: spawn, step, observe.
+
+`Game` holds what is fixed for a map and a config (tables, planner, sensing, settings); every
+method is batched over sub-environments and agents. `PursuitEnv` only translates between
+tensordicts and these calls.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+import torch
+import torch.nn.functional as F
+
+from pursuit import cache as table_cache
+from pursuit.env import dynamics as dyn
+from pursuit.env import frontier
+from pursuit.env.config import GATE_TIMEOUT_STEPS, EnvConfig, EnvConfigError
+from pursuit.env.observation import ObsScales, build_observation, build_state, tracking_mode
+from pursuit.env.phase_timer import PhaseTimer
+from pursuit.env.reward import CONTRIB_RANGE, capture_quality, largest_angular_gap, pursuit_reward
+from pursuit.env.state import GameState
+from pursuit.env.tables import MapTables
+
+NEVER_SEEN = 1 << 30  # since_seen of a pursuer that has no sighting yet
+SPAWN_TRIES = 32  # evader spawn candidates drawn per sub-env (batched rejection sampling)
+_NULL = contextlib.nullcontext()
+
+
+def team_formation(tables: MapTables, spacing: float, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(anchor voxels [A, 3], pursuer offsets [n, 3] in metres) of the team's start (project choice).
+
+    The pursuers start at the centres of four clear voxels (free, with 26 free neighbours) on the
+    corners of a square ``spacing`` metres wide, level, around an anchor voxel; every anchor whose
+    four corners are clear is a start. Starting apart matters because the 50-D profile cannot see
+    teammates, and exploration noise alone brings blind pursuers 2 m apart. Maps with no such
+    square (tiny ones) fall back to an 8 m square around one clear voxel's centre, reaching into
+    its free neighbours (3.6 m inside the voxel when the map has no clear voxel at all).
+    """
+    k = int(round(spacing / (2.0 * tables.voxel_size)))
+    corners = torch.tensor([[1, 1, 0], [1, -1, 0], [-1, 1, 0], [-1, -1, 0]], device=tables.device)[:n]
+    if tables.spawn_clear and k >= 1:
+        clear = torch.zeros(tables.shape, dtype=torch.bool, device=tables.device)
+        clear[tuple(tables.spawn_voxels.T)] = True
+        padded = F.pad(clear[None, None].float(), (k, k, k, k, k, k))[0, 0] > 0
+        X, Y, Z = tables.shape
+        ok = torch.ones_like(clear)
+        for dx, dy, dz in (corners * k).tolist():
+            ok &= padded[k + dx : k + dx + X, k + dy : k + dy + Y, k + dz : k + dz + Z]
+        if ok.any():
+            return ok.nonzero(), (corners * k).to(torch.float32) * tables.voxel_size
+    a = (2.0 / 3.0 if tables.spawn_clear else 0.3) * tables.voxel_size
+    return tables.spawn_voxels, corners.to(torch.float32) * a
+
+
+class Game:
+    def __init__(self, cfg: EnvConfig, tables: MapTables, planner, sensing, device):
+        self.cfg = cfg
+        self.tables = tables
+        self.planner = planner
+        self.sensing = sensing
+        self.device = torch.device(device)
+        self.n = cfg.num_pursuers
+        self.max_speed = torch.tensor(cfg.max_speed, dtype=torch.float32, device=self.device)
+        self.anchors, self.spawn_offsets = team_formation(tables, cfg.team_spawn_spacing, self.n)
+        self.timer: PhaseTimer | None = None
+        if cfg.collision == "shield" and cfg.shield_distance >= tables.voxel_size:
+            # The exact clearance is capped at one voxel edge (MapTables.clearance).
+            raise EnvConfigError(
+                f"env.shield_distance={cfg.shield_distance} must be under the map's voxel edge "
+                f"({tables.voxel_size} m) with env.collision=shield"
+            )
+        # Training only (PursuitEnv(training_gate=True)): while a sub-env's visibility gate is closed
+        # its guidance ignores sightings (SPEC §7), as the gate transform zeroes the target blocks.
+        self.training_gate = False
+        self.gate_timeout_steps = GATE_TIMEOUT_STEPS
+        self._starts = self._start_tables()
+        # Flat lookup of the clear spawn voxels, for the capped evader spawn.
+        self._spawn_grid = torch.zeros(math.prod(tables.shape), dtype=torch.bool, device=self.device)
+        self._spawn_grid[tables.flat_voxel(tables.voxel_centre(tables.spawn_voxels))[0]] = True
+        self.set_stage(cfg.stage)
+
+    def set_stage(self, stage: int) -> None:
+        self.cfg.stage = stage
+        self.evader_speed, self.capture_radius, self.gate_tau = self.cfg.stage_values()
+        self.scales = ObsScales(
+            max_speed=self.max_speed,
+            yaw_rate_max=self.cfg.yaw_rate_max,
+            dt=self.cfg.dt,
+            memory_horizon=self.cfg.memory_horizon,
+            slot_radius=self.capture_radius,
+            extent=self.tables.extent,
+        )
+
+    def _phase(self, name):
+        return self.timer.phase(name) if self.timer is not None else _NULL
+
+    # ----- spawn ----------------------------------------------------------------------------
+    def spawn(self, num: int, gen: torch.Generator) -> GameState:
+        """Fresh episodes for ``num`` sub-envs: the team on its formation (:func:`team_formation`)
+        around a random anchor, the evader at a clear voxel's centre at least
+        max(evader_spawn_min_distance, 2 x capture radius, 2 voxels) from every pursuer (project
+        choices)."""
+        t, dev, n = self.tables, self.device, self.n
+        cand = t.spawn_voxels
+        start = torch.randint(len(self.anchors), (num,), generator=gen, device=dev)
+        anchor = t.voxel_centre(self.anchors[start])
+        pos = anchor.unsqueeze(-2) + self.spawn_offsets
+        explored, explored_ratio, goal_cell = (x[start] for x in self._starts)
+        # One heading for the whole team (project choice): the lite profile cannot see teammates,
+        # so with a random yaw each, the same body-frame command sends the formation four ways at
+        # once (docs/environment.md gives the measured effect).
+        yaw = ((torch.rand(num, 1, generator=gen, device=dev) * 2.0 - 1.0) * math.pi).expand(num, n).clone()
+        min_gap = max(self.cfg.evader_spawn_min_distance, 2.0 * self.capture_radius, 2.0 * t.voxel_size)
+        tries = t.voxel_centre(cand[torch.randint(len(cand), (num, SPAWN_TRIES), generator=gen, device=dev)])
+        gap = torch.cdist(tries, pos).amin(-1)  # [num, tries]: to the nearest pursuer
+        evader = self._pick_spawn(tries, gap, gap >= min_gap)
+        if self.cfg.evader_spawn_max_distance is not None:
+            # Candidates drawn in the cube around the team, not map-wide: a 60 m ball holds ~1 % of
+            # the free space, which 32 map-wide tries would miss most of the time. A sub-env
+            # without a hit keeps its map-wide draw.
+            max_gap = max(float(self.cfg.evader_spawn_max_distance), min_gap)
+            cube = (torch.rand(num, SPAWN_TRIES, 3, generator=gen, device=dev) * 2.0 - 1.0) * max_gap
+            points = anchor.unsqueeze(-2) + cube
+            flat, inside = t.flat_voxel(points)
+            near = t.voxel_centre(t.voxel_of(points))  # spawns sit at voxel centres, as map-wide ones do
+            gap = torch.cdist(near, pos).amin(-1)
+            ok = (gap >= min_gap) & (gap <= max_gap) & inside & self._spawn_grid[flat]
+            evader = torch.where(ok.any(-1, keepdim=True), self._pick_spawn(near, gap, ok), evader)
+        heading = dyn.unit(torch.randn(num, 3, generator=gen, device=dev))
+        alive = torch.ones(num, n, dtype=torch.bool, device=dev)
+        visible = self.sensing.line_of_sight(pos, evader.unsqueeze(-2).expand_as(pos))
+        zeros3 = torch.zeros(num, n, 3, device=dev)
+        return GameState(
+            pos=pos,
+            yaw=yaw,
+            vel=zeros3,
+            acc=zeros3.clone(),
+            yaw_rate=torch.zeros(num, n, device=dev),
+            alive=alive,
+            evader_pos=evader,
+            evader_vel=torch.zeros(num, 3, device=dev),
+            evader_heading=heading,
+            visible=visible,
+            seen_pos=torch.where(visible.unsqueeze(-1), evader.unsqueeze(-2), zeros3),
+            seen_vel=zeros3.clone(),
+            since_seen=torch.where(visible, 0, NEVER_SEEN).to(torch.int32),
+            ever_seen=visible.clone(),
+            goal_cell=goal_cell,
+            dist=(pos - evader.unsqueeze(-2)).norm(dim=-1),
+            explored=explored,
+            explored_ratio=explored_ratio,
+            step=torch.zeros(num, dtype=torch.int32, device=dev),
+            # Spawn voxels are clear and a voxel centre is 3 m from its faces, so no pursuer starts
+            # within the default shield distance; with a larger one the first step is an entry.
+            in_shield=torch.zeros(num, n, dtype=torch.bool, device=dev),
+            crashed_ever=torch.zeros(num, dtype=torch.bool, device=dev),
+            episode_return=torch.zeros(num, device=dev),
+            batch_size=[num],
+        )
+
+    @staticmethod
+    def _pick_spawn(tries: torch.Tensor, gap: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+        """The first acceptable try [num, 3]; the one farthest from the team (largest ``gap``)
+        where none is."""
+        pick = torch.where(ok.any(-1), ok.to(torch.int8).argmax(-1), gap.argmax(-1))
+        return tries.gather(-2, pick.view(-1, 1, 1).expand(-1, 1, 3)).squeeze(-2)
+
+    def _start_tables(self):
+        """(explored words [S, W], ratios [S], frontier goals [S, N]) of an episode starting at each
+        spawn candidate. They depend only on the start voxel (the team's formation is fixed), so
+        they are computed once per map and settings, cached on disk like the other per-map tables,
+        and a reset just looks them up."""
+        t, n = self.tables, self.n
+        key = (
+            f"v3_a{float(self.spawn_offsets.abs().max()):g}_ang{self.cfg.frontier_min_angle_deg:g}"
+            f"_r{self.cfg.visibility_range:g}_c{self.cfg.explore_cell_voxels}_g{self.cfg.frontier_cell_voxels}"
+        )
+        path = table_cache.cache_dir(t.cache_override) / f"env_starts_{t.map_hash}_{key}.pt"
+        num = len(self.anchors)
+
+        def problem(obj) -> str | None:
+            if not isinstance(obj, tuple | list) or len(obj) != 3:
+                return "not a (words, ratios, goals) triple"
+            expected = ((torch.int64, (num, t.num_words)), (torch.float32, (num,)), (torch.int64, (num, n)))
+            for part, (dtype, shape) in zip(obj, expected):
+                why = table_cache.tensor_problem(part, dtype, shape)
+                if why is not None:
+                    return why
+            return None
+
+        cached = table_cache.load_table(path, problem, "spawn-table")  # corrupt or stale: rebuilt
+        if cached is not None:
+            return tuple(x.to(self.device) for x in cached)
+        words, ratios, goals = [], [], []
+        for chunk in torch.split(self.anchors, 2048):  # chunked only to bound memory
+            pos = t.voxel_centre(chunk).unsqueeze(-2) + self.spawn_offsets
+            alive = torch.ones(len(chunk), n, dtype=torch.bool, device=self.device)
+            zero = torch.zeros(len(chunk), t.num_words, dtype=torch.long, device=self.device)
+            explored = frontier.mark_explored(t, zero, pos, alive)
+            words.append(explored)
+            ratios.append(t.explored_ratio(explored))
+            goals.append(frontier.assign_goals(t, pos, alive, explored, min_angle=self._min_angle))
+        out = torch.cat(words), torch.cat(ratios), torch.cat(goals)
+        table_cache.atomic_torch_save(tuple(x.cpu() for x in out), path)
+        return out
+
+    @property
+    def _min_angle(self) -> float:
+        return math.radians(self.cfg.frontier_min_angle_deg)
+
+    # ----- sensing and guidance -------------------------------------------------------------
+    def lidar(self, state: GameState) -> torch.Tensor:
+        return self.sensing.lidar(state.pos, state.yaw)
+
+    def gate_closed(self, state: GameState) -> torch.Tensor | None:
+        """bool [E]: the training visibility gate withholds sightings (explored ratio <= tau and
+        fewer than `gate_timeout_steps` steps, the rule of `VisibilityGate`); None when no gate."""
+        if not self.training_gate or self.gate_tau is None:
+            return None
+        return (state.explored_ratio <= self.gate_tau) & (state.step < self.gate_timeout_steps)
+
+    def goal(self, state: GameState) -> torch.Tensor:
+        """World goal [E, N, 3]: own last sighting while tracking, else the frontier goal (SPEC §5).
+        Under a closed training gate every pursuer searches, as if it had never seen the evader."""
+        frontier_goal = self.tables.goal_points[state.goal_cell]
+        tracking = tracking_mode(state, self.cfg.memory_horizon)
+        closed = self.gate_closed(state)
+        if closed is not None:
+            tracking = tracking & ~closed.unsqueeze(-1)
+        return torch.where(tracking.unsqueeze(-1), state.seen_pos, frontier_goal)
+
+    def guidance(self, state: GameState) -> torch.Tensor:
+        """World-frame unit guidance [E, N, 3] toward the goal: geodesic first leg or straight line."""
+        goal = self.goal(state)
+        if self.cfg.guidance == "geodesic":
+            return self.planner.direction(state.pos, goal)
+        return self.planner.euclidean_direction(state.pos, goal)
+
+    def observe(self, state: GameState, lidar=None, guidance=None):
+        """(actor observations [E, N, 83], critic state [E, 338])."""
+        lidar = self.lidar(state) if lidar is None else lidar
+        guidance = self.guidance(state) if guidance is None else guidance
+        obs = build_observation(state, lidar, guidance, self.scales)
+        return obs, build_state(obs, state, self.scales)
+
+    # ----- step -----------------------------------------------------------------------------
+    def _evader_velocity(self, s: GameState, gen: torch.Generator):
+        cfg = self.cfg
+        policy = cfg.evader_policy
+        if policy == "geodesic":
+            vel = dyn.evader_geodesic(
+                self.tables, self.planner, s.evader_pos, s.pos, s.alive, speed=self.evader_speed, dt=cfg.dt
+            )
+            return vel, s.evader_heading
+        noise = torch.randn(s.evader_pos.shape, generator=gen, device=self.device)
+        if policy == "random":
+            return dyn.evader_random(s.evader_heading, noise, speed=self.evader_speed)
+        return dyn.evader_repulsive(
+            s.evader_pos,
+            s.pos,
+            s.visible & s.alive,
+            s.evader_heading,
+            self.tables.push_at(s.evader_pos),
+            noise,
+            speed=self.evader_speed,
+        )
+
+    def _explore(self, s: GameState, pos, alive, step):
+        """Explored masks and ratios after this step. Project choice: a sub-env adds its pursuers'
+        coverage every ``explore_period`` steps (staggered by its step count), as pursuers move
+        under a metre per step against 60 m of range and 18 m cells; ratios are recounted only
+        for the sub-envs whose mask grew."""
+        t, period = self.tables, self.cfg.explore_period
+        due = (step % period == 0).nonzero().squeeze(-1)
+        rows = frontier.cover_rows(t, pos[due], alive[due])
+        explored = s.explored.index_copy(0, due, frontier.add_coverage(s.explored[due], rows))
+        grew = (explored != s.explored).any(-1).nonzero().squeeze(-1)
+        ratio = s.explored_ratio
+        if grew.numel():
+            ratio = ratio.index_copy(0, grew, t.explored_ratio(explored[grew]))
+        gain = None
+        if self.cfg.reward.lambda_explore:  # the opt-in exploration bonus (not SPEC §6)
+            own = frontier.own_coverage_gain(t, s.explored[due], s.explored_ratio[due], rows)
+            gain = torch.zeros_like(s.dist).index_copy(0, due, own)
+        return explored, ratio, gain
+
+    def step(self, s: GameState, action: torch.Tensor, gen: torch.Generator):
+        """Advance every sub-env one step. Returns (new state, lidar, guidance, events dict)."""
+        cfg, t = self.cfg, self.tables
+        alive0 = s.alive
+        # A NaN action component is read as 0 (no command on that axis) and flagged, so a diverged
+        # policy cannot poison a sub-env's state; elementwise, no host sync. ±inf is clipped below.
+        nan_action = action.isnan().any(-1)
+        action = action.nan_to_num(nan=0.0, posinf=1.0, neginf=-1.0)
+        with self._phase("dynamics"):
+            pos, yaw, vel, yaw_rate = dyn.pursuer_kinematics(
+                s.pos, s.yaw, action, alive0, self.max_speed, cfg.yaw_rate_max, cfg.dt
+            )
+            acc = (vel - s.vel) / cfg.dt
+        ev_vel_wanted, heading = self._evader_velocity(s, gen)
+        with self._phase("dynamics"):
+            ev_pos, ev_vel = dyn.move_evader(t, s.evader_pos, ev_vel_wanted, cfg.dt)
+            # A walled-in evader draws a fresh wander heading instead of pushing into the wall.
+            stuck = ev_vel.norm(dim=-1, keepdim=True) < 0.5 * self.evader_speed
+            fresh = dyn.unit(torch.randn(heading.shape, generator=gen, device=self.device))
+            heading = torch.where(stuck, fresh, heading)
+        with self._phase("sensing"):
+            lidar = self.sensing.lidar(pos, yaw)
+            visible = self.sensing.line_of_sight(pos, ev_pos.unsqueeze(-2).expand_as(pos)) & alive0
+        with self._phase("dynamics"):
+            ev = dyn.pursuer_events(
+                t,
+                pos,
+                vel,
+                alive0,
+                lidar.amin(-1) * cfg.lidar_range,
+                team_crash_distance=cfg.team_crash_distance,
+                shield_distance=cfg.shield_distance,
+                collision=cfg.collision,
+                was_in_shield=s.in_shield if cfg.shield_event == "entry" else None,
+            )
+            dist, capture = dyn.capture_flags(pos, ev_pos, alive0, self.capture_radius)
+            crash = ev["crash"]
+            alive = alive0 & ~crash
+            vis3 = visible.unsqueeze(-1)
+            since = torch.where(visible, 0, (s.since_seen + 1).clamp(max=NEVER_SEEN))
+        with self._phase("guidance"):
+            step = s.step + 1
+            explored, ratio, explore_gain = self._explore(s, pos, alive0, step)
+            goal_cell = s.goal_cell
+            due = frontier.goals_due(
+                t, pos, alive, goal_cell, step, period=cfg.frontier_period, reach=cfg.frontier_reach_distance
+            )
+            idx = due.nonzero().squeeze(-1)
+            if idx.numel():
+                goal_cell = goal_cell.index_copy(
+                    0,
+                    idx,
+                    frontier.assign_goals(t, pos[idx], alive[idx], explored[idx], min_angle=self._min_angle),
+                )
+            new = GameState(
+                pos=pos,
+                yaw=yaw,
+                vel=vel,
+                acc=acc,
+                yaw_rate=yaw_rate,
+                alive=alive,
+                evader_pos=ev_pos,
+                evader_vel=ev_vel,
+                evader_heading=heading,
+                visible=visible,
+                seen_pos=torch.where(vis3, ev_pos.unsqueeze(-2), s.seen_pos),
+                seen_vel=torch.where(vis3, ev_vel.unsqueeze(-2), s.seen_vel),
+                since_seen=since.to(torch.int32),
+                ever_seen=s.ever_seen | visible,
+                goal_cell=goal_cell,
+                dist=dist,
+                explored=explored,
+                explored_ratio=ratio,
+                step=step,
+                in_shield=ev["in_shield"],
+                crashed_ever=s.crashed_ever | crash.any(-1),
+                episode_return=s.episode_return,
+                batch_size=s.batch_size,
+            )
+            guidance = self.guidance(new)
+        with self._phase("reward"):
+            rel = pos - ev_pos.unsqueeze(-2)
+            around = alive0 & (dist <= CONTRIB_RANGE)
+            gap = largest_angular_gap(torch.atan2(rel[..., 1], rel[..., 0]), around)
+            quality = capture_quality(gap, alive0.sum(-1))
+            rew = pursuit_reward(
+                s.dist,
+                dist,
+                alive0,
+                capture,
+                quality,
+                ev["obstacle_hit"],
+                ev["team_hit"],
+                ev["shield"],
+                ev["impact"],
+                explore_gain,
+                dt=cfg.dt,
+                capture_radius=self.capture_radius,
+                weights=cfg.reward,
+                credit=cfg.credit,
+            )
+            n_alive0 = alive0.sum(-1).clamp(min=1)
+            team_reward = rew["reward"].sum(-1) / n_alive0
+            new.episode_return = s.episode_return + team_reward
+            any_crash = crash.any(-1)
+            crash_end = (any_crash & cfg.crash_terminates) | ~alive.any(-1)
+            terminated = capture | crash_end
+            truncated = (step >= cfg.max_steps) & ~terminated
+        events = {
+            "capture": capture,
+            "in_capture_radius": (dist <= self.capture_radius) & alive0,
+            "crash": crash,
+            "obstacle_hit": ev["obstacle_hit"],
+            "team_hit": ev["team_hit"],
+            "shield": ev["shield"],
+            "visible": visible,
+            "alive": alive,
+            "nan_action": nan_action,
+            "distance": dist,
+            "rewards": rew,
+            "team_reward": team_reward,
+            "terminated": terminated,
+            "truncated": truncated,
+            "success": capture,
+            "clean_success": capture & ~new.crashed_ever,
+            "collision": crash_end & ~capture,
+            "timeout": truncated,
+        }
+        return new, lidar, guidance, events

@@ -1,0 +1,278 @@
+"""`PursuitEnv`: the batched pursuit-evasion game of SPEC §2-§7 as a TorchRL `EnvBase`.
+
+Glue only: it builds the per-map tables, declares the specs, and translates between tensordicts
+and `pursuit.env.game.Game`, where the game logic lives.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from pursuit.env.config import EnvConfig, resolve_env_config
+from pursuit.env.game import Game
+from pursuit.env.layout import OBS_DIM, STATE_DIM
+from pursuit.env.reward import TERMS
+from pursuit.env.tables import MapTables
+
+AGENT_FLAGS = (
+    "capture",
+    "in_capture_radius",
+    "crash",
+    "obstacle_hit",
+    "team_hit",
+    "shield",
+    "visible",
+    "alive",
+    "nan_action",
+)
+AGENT_FLOATS = ("distance",) + tuple(f"r_{t}" for t in TERMS)
+ENV_FLAGS = ("success", "clean_success", "collision", "timeout")
+ENV_FLOATS = ("explored_ratio", "team_reward", "episode_return")
+
+
+class PursuitEnv(EnvBase):
+    """4 pursuers chase one evader in a voxel city; E sub-environments stepped as one batch.
+
+    Args:
+        config: the ``env`` config node: None (SPEC Stage-5 defaults), an `EnvConfig`, a dict or a
+            DictConfig (validated against `EnvConfig`; a bad key raises one `EnvConfigError` line).
+        num_envs: number of sub-environments E; ``batch_size = [E]``.
+        device: where every tensor lives.
+        voxel_map, planner, sensing: optional prebuilt map and tables to share between envs
+            (by default they are built from ``config.map``; their tables are cached on disk).
+        training_gate: training only (SPEC §7). While a sub-env's visibility gate is closed, its
+            guidance ignores sightings (every pursuer heads for its frontier goal); pair it with the
+            `VisibilityGate` transform, which zeroes the target blocks by the same rule. Not a
+            config key, so no evaluation config can set it; `builders.make_env` sets it in training.
+    """
+
+    _batch_locked = True
+
+    def __init__(
+        self,
+        config: EnvConfig | dict | None = None,
+        num_envs: int = 1,
+        device="cpu",
+        *,
+        voxel_map=None,
+        planner=None,
+        sensing=None,
+        training_gate: bool = False,
+    ):
+        cfg = resolve_env_config(config)
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.config = cfg
+        self.num_envs = num_envs
+        self.n_agents = cfg.num_pursuers
+        if voxel_map is None:
+            from pursuit.maps import load_map
+
+            voxel_map = load_map(cfg.map)
+        self.voxel_map = voxel_map
+        from pursuit.env.config import EnvConfigError
+        from pursuit.env.tables import spawn_room_problem
+
+        problem = spawn_room_problem(voxel_map)
+        if problem is not None:
+            raise EnvConfigError(f"map {voxel_map.meta.get('name', cfg.map)} {problem}; use a larger or "
+                                 f"emptier map (pursuit-map preview shows one)")
+        if planner is None:
+            from pursuit.planner import Planner
+
+            planner = Planner(voxel_map, device=self.device)
+        if sensing is None:
+            from pursuit.sensing import Sensing
+
+            sensing = Sensing(
+                voxel_map,
+                device=self.device,
+                lidar_range=cfg.lidar_range,
+                visibility_range=cfg.visibility_range,
+            )
+        tables = MapTables(
+            voxel_map,
+            cfg.visibility_range,
+            cfg.explore_cell_voxels,
+            cfg.frontier_cell_voxels,
+            device=self.device,
+            push_radius=cfg.evader_obstacle_distance,
+        )
+        self.game = Game(cfg, tables, planner, sensing, self.device)
+        self.game.training_gate = bool(training_gate)
+        self._rng = torch.Generator(device=self.device)
+        self._rng.manual_seed(int(torch.empty((), dtype=torch.int64).random_().item()))
+        self._state = None
+        # The last observations as plain tensors (not the returned tensordict, which transforms edit
+        # in place), to fill the sub-envs that a partial reset keeps.
+        self._last_obs: torch.Tensor | None = None
+        self._last_critic_state: torch.Tensor | None = None
+        self._events: dict | None = None
+        self._make_specs()
+
+    # ----- public helpers -------------------------------------------------------------------
+    @property
+    def gate_tau(self) -> float | None:
+        return self.game.gate_tau
+
+    def set_stage(self, stage: int) -> None:
+        """Switch the curriculum stage in place: evader speed, capture radius and gate tau."""
+        from pursuit.env.config import STAGES, EnvConfigError
+
+        if stage not in STAGES:
+            raise EnvConfigError(f"stage must be one of {sorted(STAGES)}, got {stage}")
+        self.game.set_stage(stage)
+
+    def explored_ratio(self) -> torch.Tensor:
+        """Explored-space ratio [E] of the current episodes."""
+        self._require_state()
+        return self._state.explored_ratio
+
+    def render_state(self) -> dict[str, torch.Tensor]:
+        """Positions, yaw, goals and the last step's events as CPU tensors (for renderers)."""
+        self._require_state()
+        s, ev = self._state, self._events or {}
+        out = {
+            "pursuer_pos": s.pos,
+            "pursuer_yaw": s.yaw,
+            "pursuer_vel": s.vel,
+            "alive": s.alive,
+            "evader_pos": s.evader_pos,
+            "evader_vel": s.evader_vel,
+            "goal": self.game.goal(s),
+            "visible": s.visible,
+            "seen_pos": s.seen_pos,
+            "step": s.step,
+            "explored_ratio": s.explored_ratio,
+        }
+        for k in ("capture", "crash", "shield", "obstacle_hit", "team_hit"):
+            if k in ev:
+                out[k] = ev[k]
+        return {k: v.detach().cpu() for k, v in out.items()}
+
+    @property
+    def state(self):
+        """The current `GameState` (read-only by convention)."""
+        return self._state
+
+    def _require_state(self):
+        if self._state is None:
+            raise RuntimeError("call env.reset() before reading the game state")
+
+    # ----- specs ----------------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        e, n, dev = self.num_envs, self.n_agents, self.device
+        flag = lambda *shape: Categorical(2, shape=torch.Size(shape), dtype=torch.bool, device=dev)  # noqa: E731
+        real = lambda *shape: Unbounded(shape=torch.Size(shape), dtype=torch.float32, device=dev)  # noqa: E731
+        agent_info = {k: flag(e, n, 1) for k in AGENT_FLAGS} | {k: real(e, n, 1) for k in AGENT_FLOATS}
+        env_info = {k: flag(e, 1) for k in ENV_FLAGS} | {k: real(e, 1) for k in ENV_FLOATS}
+        env_info["episode_steps"] = Unbounded(shape=(e, 1), dtype=torch.int64, device=dev)
+        self.observation_spec = Composite(
+            agents=Composite(
+                observation=real(e, n, OBS_DIM), info=Composite(agent_info, shape=(e, n)), shape=(e, n)
+            ),
+            state=real(e, STATE_DIM),
+            info=Composite(env_info, shape=(e,)),
+            shape=(e,),
+        )
+        self.action_spec = Composite(
+            agents=Composite(
+                action=Bounded(-1.0, 1.0, shape=(e, n, 4), dtype=torch.float32, device=dev), shape=(e, n)
+            ),
+            shape=(e,),
+        )
+        self.reward_spec = Composite(agents=Composite(reward=real(e, n, 1), shape=(e, n)), shape=(e,))
+        self.done_spec = Composite(done=flag(e, 1), terminated=flag(e, 1), truncated=flag(e, 1), shape=(e,))
+
+    # ----- tensordict translation -----------------------------------------------------------
+    def _output(self, obs, critic_state, events: dict | None, state) -> TensorDict:
+        """The output tensordict. Every leaf is a tensor of its own (no views of the game state,
+        no two keys sharing storage), because torchrl writes into outputs in place on resets."""
+        e, n = self.num_envs, self.n_agents
+        dev = self.device
+        own = lambda t: t.unsqueeze(-1).clone()  # noqa: E731
+        if events is None:  # a reset: no events, zero rewards
+            agent_info = {k: torch.zeros(e, n, 1, dtype=torch.bool, device=dev) for k in AGENT_FLAGS}
+            agent_info |= {k: torch.zeros(e, n, 1, device=dev) for k in AGENT_FLOATS}
+            agent_info["alive"], agent_info["distance"] = own(state.alive), own(state.dist)
+            zb = lambda: torch.zeros(e, 1, dtype=torch.bool, device=dev)  # noqa: E731
+            env_info = {k: zb() for k in ENV_FLAGS} | {k: torch.zeros(e, 1, device=dev) for k in ENV_FLOATS}
+            done = {"done": zb(), "terminated": zb(), "truncated": zb()}
+        else:
+            agent_info = {k: own(events[k]) for k in AGENT_FLAGS if k != "capture"}
+            agent_info["capture"] = events["capture"].view(e, 1, 1).expand(e, n, 1).clone()
+            agent_info["distance"] = own(events["distance"])
+            agent_info |= {k: own(events["rewards"][k]) for k in AGENT_FLOATS if k.startswith("r_")}
+            env_info = {k: own(events[k]) for k in ENV_FLAGS}
+            env_info["team_reward"] = own(events["team_reward"])
+            env_info["episode_return"] = own(state.episode_return)
+            term, trunc = own(events["terminated"]), own(events["truncated"])
+            done = {"done": term | trunc, "terminated": term, "truncated": trunc}
+        env_info["explored_ratio"] = own(state.explored_ratio)
+        env_info["episode_steps"] = state.step.to(torch.int64).unsqueeze(-1)
+        agents = TensorDict({"observation": obs, "info": agent_info}, batch_size=[e, n], device=dev)
+        if events is not None:
+            agents["reward"] = events["rewards"]["reward"].unsqueeze(-1)
+        return TensorDict(
+            {"agents": agents, "state": critic_state, "info": env_info, **done}, batch_size=[e], device=dev
+        )
+
+    # ----- EnvBase ----------------------------------------------------------------------------
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(self.num_envs)
+        if self._state is None or mask is None or bool(mask.all()):
+            self._state = self.game.spawn(self.num_envs, self._rng)
+            obs, critic_state = self.game.observe(self._state)
+            out = self._output(obs, critic_state, None, self._state)
+        elif not bool(mask.any()):
+            # Nothing to reset: the last observations stand.
+            out = self._output(self._last_obs, self._last_critic_state, None, self._state)
+        else:
+            idx = mask.nonzero().squeeze(-1)
+            fresh = self.game.spawn(idx.numel(), self._rng)
+            sub_obs, sub_state = self.game.observe(fresh)
+            state = self._state.clone()
+            state[idx] = fresh
+            self._state = state
+            # Observations of the sub-envs kept are their last ones, bit for bit. Their info and done
+            # entries read as a reset's (no events); torchrl keeps the caller's values for them.
+            out = self._output(
+                self._last_obs.index_copy(0, idx, sub_obs),
+                self._last_critic_state.index_copy(0, idx, sub_state),
+                None,
+                state,
+            )
+        self._last_obs, self._last_critic_state = out["agents", "observation"], out["state"]
+        self._events = None
+        return out.exclude(("agents", "reward"))
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # Detached: the game is not differentiable, and an env.rollout(policy) outside no_grad would
+        # otherwise fail in the sensing kernels' out= matmuls.
+        action = tensordict.get(("agents", "action")).detach()
+        state, lidar, guidance, events = self.game.step(self._state, action, self._rng)
+        timer = self.game.timer
+        with timer.phase("observation") if timer is not None else _null():
+            obs, critic_state = self.game.observe(state, lidar, guidance)
+            out = self._output(obs, critic_state, events, state)
+        self._state, self._events = state, events
+        self._last_obs, self._last_critic_state = obs, critic_state
+        return out
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            self._rng.seed()
+        else:
+            self._rng.manual_seed(int(seed))
+
+
+def _null():
+    import contextlib
+
+    return contextlib.nullcontext()

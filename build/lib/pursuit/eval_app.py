@@ -1,0 +1,180 @@
+"""The `pursuit-eval` Hydra app: turns conf/eval.yaml into a `PolicySource`, a suite and a tracker.
+
+Kept apart from `pursuit.evaluate` (the batched evaluation itself, usable from Python without Hydra).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from pursuit.config import CONF_DIR
+from pursuit.eval_config import SUITES, EvalConfigError, register_configs
+from pursuit.evaluate import evaluate_suite
+from pursuit.metrics import EPISODE_COLUMNS
+from pursuit.policies import PolicySource, checkpoint_source, scripted_source
+
+
+class Tracker:
+    """The run's experiment tracker (torchrl logger): per-setting scalars and the episode table."""
+
+    def __init__(self, cfg, run_dir: Path, name: str, config: dict, group: str | None = None):
+        from torchrl.record.loggers import get_logger
+
+        self.backend = cfg.backend
+        self.logger = None
+        if cfg.backend == "none":
+            return
+        kwargs = {}
+        if cfg.backend == "tensorboard":
+            from pursuit.extras import require_extra
+
+            require_extra("tensorboard", "tensorboard", "tracker.backend=tensorboard")
+        if cfg.backend == "wandb":
+            kwargs["wandb_kwargs"] = {
+                "offline": bool(cfg.offline),
+                "project": cfg.project,
+                "job_type": cfg.job_type,
+                "group": group,  # the training runs of a baseline are grouped under its name too
+                "config": config,
+                "log_env_packages": False,
+            }
+        self.logger = get_logger(
+            cfg.backend, logger_name=str(run_dir / "tracker"), experiment_name=name, **kwargs
+        )
+
+    def log_setting(self, setting: str, summary: dict, table) -> None:
+        if self.logger is None:
+            return
+        for metric, values in summary["metrics"].items():
+            for stat in ("mean", "std", "ci_low", "ci_high"):
+                if values[stat] is not None:
+                    self.logger.log_scalar(f"{setting}/{metric}_{stat}", values[stat], step=0)
+        if self.backend == "wandb":
+            import wandb
+
+            rows = [[table[c][i].item() for c in EPISODE_COLUMNS] for i in range(len(table["seed"]))]
+            self.logger.experiment.log(
+                {f"{setting}/episodes": wandb.Table(columns=list(EPISODE_COLUMNS), data=rows)}
+            )
+
+    def close(self) -> None:
+        if self.backend == "wandb" and self.logger is not None:
+            self.logger.experiment.finish()
+
+
+def _source(cfg) -> PolicySource:
+    baseline = cfg.baseline.name
+    if cfg.checkpoint and baseline:
+        raise EvalConfigError("give checkpoint=PATH or baseline=NAME, not both")
+    if cfg.checkpoint:
+        return checkpoint_source(cfg.checkpoint, cfg.device)
+    if baseline:
+        return scripted_source(str(baseline))
+    raise EvalConfigError("nothing to evaluate: give checkpoint=PATH or baseline=apf_pn")
+
+
+def run(cfg, run_dir: Path) -> dict:
+    from pursuit.env.config import first_non_finite
+
+    bad = first_non_finite(cfg)
+    if bad is not None:  # before anything runs: NaN passes every range check it should fail
+        raise EvalConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    source = _source(cfg)
+    if cfg.method:
+        source.method = str(cfg.method)
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    tracker = Tracker(
+        cfg.tracker, run_dir, f"eval-{source.method}-{cfg.suite.name}", plain, group=source.method
+    )
+    try:
+        return evaluate_suite(
+            source, cfg.suite, run_dir, episodes=cfg.episodes, seeds=cfg.seeds,
+            env_overrides=OmegaConf.to_container(cfg.env), deterministic=cfg.deterministic,
+            device=cfg.device, seed_offset=cfg.seed_offset, tracker=tracker,
+            stats={"n_boot": cfg.stats.n_boot, "confidence": cfg.stats.confidence, "ci": cfg.stats.ci,
+                   "ddof": cfg.stats.std_ddof, "rng_seed": cfg.stats.rng_seed},
+        )  # fmt: skip
+    finally:
+        tracker.close()
+
+
+def _precheck(argv: list[str]) -> None:
+    """Errors Hydra would report as a multi-line trace, caught here as one line."""
+    for arg in argv:
+        if arg.startswith("baseline="):
+            for name in arg.split("=", 1)[1].split(","):
+                scripted_source(name)  # raises for a trained baseline
+        if arg.startswith("suite="):
+            names = arg.split("=", 1)[1].split(",")
+            known = sorted(p.stem for p in (CONF_DIR / "suite").glob("*.yaml")) or list(SUITES)
+            for name in names:
+                if name not in known:
+                    raise EvalConfigError(f"unknown suite {name!r}; use one of {', '.join(known)}")
+
+
+def _one_line(err: BaseException) -> str:
+    """The message (and an omegaconf cause Hydra wraps) on one line."""
+    text = str(err)
+    if err.__cause__ is not None and str(err.__cause__) not in text:
+        text = f"{text}: {err.__cause__}"
+    return re.sub(r"\s+", " ", text).strip()
+
+
+def run_app(argv: list[str]) -> int:
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        _precheck(argv)
+    except EvalConfigError as err:
+        print(f"pursuit-eval: {err}", file=sys.stderr)
+        return 2
+    register_configs()
+
+    @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="eval")
+    def app(cfg: DictConfig) -> None:
+        try:  # caught here, or Hydra logs a second "Error executing job" line
+            run(cfg, Path(HydraConfig.get().runtime.output_dir))
+        except ValueError as err:
+            print(f"pursuit-eval: {_one_line(err)}", file=sys.stderr)
+            sys.exit(2)
+
+    # Hydra prints its own errors over several lines and exits 1; with full errors it re-raises them,
+    # and every bad input becomes one line with exit code 2.
+    old_argv, old_full = sys.argv, os.environ.get("HYDRA_FULL_ERROR")
+    sys.argv = [old_argv[0] if old_argv else "pursuit-eval", *argv]
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        app()
+    except (HydraException, OmegaConfBaseException, ValueError) as err:
+        print(f"pursuit-eval: {_one_line(err)}", file=sys.stderr)
+        return 2
+    except SystemExit as exit_:
+        return int(exit_.code or 0)
+    finally:
+        sys.argv = old_argv
+        if old_full is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = old_full
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point (`pursuit-eval`): Hydra app over conf/eval.yaml; bad input prints one
+    line and exits 2."""
+    return run_app(sys.argv[1:] if argv is None else argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

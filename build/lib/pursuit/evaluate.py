@@ -1,0 +1,260 @@
+"""`pursuit-eval`: run a policy on an evaluation suite (SPEC §9) and write its episode table and summaries.
+
+    pursuit-eval checkpoint=outputs/train/.../checkpoints/last.pt suite=speed
+    pursuit-eval baseline=apf_pn suite=main episodes=20 seeds=1
+
+The episodes of one setting and seed run as parallel sub-environments (num_envs = episodes); each
+sub-environment plays exactly one episode, its outcome taken on the step it first ends and ignored
+afterwards. Outputs, in the run directory (docs/evaluation.md):
+
+    eval_meta.json                       what was evaluated (checked on resume)
+    settings/<setting>/seed_<s>.csv      episodes of one seed (resume unit)
+    settings/<setting>/episodes.csv      all seeds of the setting
+    settings/<setting>/summary.json      mean ± std over seeds and a bootstrap CI, per metric
+    episodes.csv, summary.json           the whole suite
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from pursuit import metrics
+from pursuit.eval_config import EvalConfigError, Setting, resolve_counts, suite_settings
+from pursuit.policies import PolicySource
+
+EnvFactory = Callable[[DictConfig, Setting, int], EnvBase]
+
+
+def setting_env_config(base: DictConfig, setting: Setting, overrides: dict | None = None) -> DictConfig:
+    """The env of one setting: the policy's own env, the suite's protocol and sweep value on top, and the
+    user's explicit `env.*` overrides last (they win, e.g. env.max_steps=300 for a quick run)."""
+    cfg = OmegaConf.merge(base, setting.env_overrides)
+    return OmegaConf.merge(cfg, {k: v for k, v in (overrides or {}).items() if v is not None})
+
+
+def make_eval_env(
+    config: DictConfig, env_cfg: DictConfig, setting: Setting, num_envs: int, device: str = "cpu"
+) -> EnvBase:
+    """The training env stack without the gate (`builders.make_env(training=False)`: observation mask,
+    recurrent primer) plus the setting's perturbations."""
+    from pursuit.builders import make_env
+    from pursuit.transforms import ActionDelay, ObservationNoise
+
+    cfg = config.copy()
+    cfg.env = env_cfg
+    env = make_env(cfg, num_envs, device, training=False)
+    if setting.noise_sigma > 0:
+        env.append_transform(ObservationNoise(setting.noise_sigma))
+    if setting.action_delay > 0:
+        env.append_transform(ActionDelay(setting.action_delay))
+    return env
+
+
+def _reseed(env: EnvBase, seed: int) -> None:
+    env.set_seed(seed)
+    if isinstance(env, TransformedEnv):
+        for t in env.transform:
+            if hasattr(t, "reseed"):
+                t.reseed(seed)
+
+
+def run_episodes(
+    env: EnvBase, policy, max_steps: int, *, deterministic: bool = True, check_every: int = 16
+) -> dict[str, torch.Tensor]:
+    """One episode per sub-environment, all in lockstep; per-env outcome tensors [E]."""
+    num_envs = env.batch_size[0]
+    device = env.device
+    zeros_b = torch.zeros(num_envs, dtype=torch.bool, device=device)
+    finished = zeros_b.clone()
+    flags = {k: zeros_b.clone() for k in metrics.RATE_METRICS}
+    steps = torch.zeros(num_envs, dtype=torch.long, device=device)
+    returns = torch.zeros(num_envs, dtype=torch.float64, device=device)
+    kind = torch.zeros(num_envs, dtype=torch.long, device=device)  # index into COLLISION_KINDS
+    has_team_reward = None
+    exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    with torch.no_grad(), set_exploration_type(exploration):
+        td = env.reset()
+        for t in range(max_steps):
+            td = env.step(policy(td))
+            nxt = td["next"]
+            running = ~finished
+            if has_team_reward is None:
+                has_team_reward = ("info", "team_reward") in nxt.keys(True)
+            if has_team_reward:  # the env's mean over alive pursuers (SPEC §6)
+                team_reward = nxt["info", "team_reward"].reshape(num_envs)
+            else:
+                team_reward = nxt["agents", "reward"].reshape(num_envs, -1).mean(-1)
+            returns += torch.where(running, team_reward.to(returns.dtype), 0.0)
+            ended = nxt["done"].reshape(num_envs) & running
+            for k in flags:
+                flags[k] = torch.where(ended, nxt["info", k].reshape(num_envs).bool(), flags[k])
+            steps = torch.where(ended, t + 1, steps)
+            kind = torch.where(ended, _collision_kind(nxt, num_envs), kind)
+            finished |= ended
+            if (t + 1) % check_every == 0 and bool(finished.all()):
+                break
+            td = env.step_mdp(td)
+    if not bool(finished.all()):
+        raise RuntimeError(f"{int((~finished).sum())} sub-environments did not end within {max_steps} steps")
+    return {**flags, "steps": steps, "return": returns, "collision_kind": kind}
+
+
+# What ended a collision episode; several on one step are labelled by the first in this order.
+COLLISION_KINDS = ("", "obstacle", "team", "shield")
+
+
+def _collision_kind(step_td, num_envs: int) -> torch.Tensor:
+    """long [E]: 1 obstacle hit, 2 teammate hit, 3 shield trigger on this step (any pursuer), else 0
+    (also for an env that reports no such flags)."""
+    kind = torch.zeros(num_envs, dtype=torch.long, device=step_td.device)
+    for code in (3, 2, 1):  # the first kind in COLLISION_KINDS wins: written last
+        flag = step_td.get(("agents", "info", ("obstacle_hit", "team_hit", "shield")[code - 1]), None)
+        if flag is not None:
+            kind = torch.where(flag.reshape(num_envs, -1).any(-1), code, kind)
+    return kind
+
+
+def episode_table(
+    outcome: dict[str, torch.Tensor], *, method: str, suite: str, setting: Setting, seed: int, dt: float
+) -> metrics.EpisodeTable:
+    o = {k: v.cpu().numpy() for k, v in outcome.items()}
+    n = len(o["steps"])
+    label = np.where(o["success"], "success", np.where(o["collision"], "collision", "timeout"))
+    return metrics.make_table({
+        "method": [method] * n, "suite": [suite] * n, "setting": [setting.name] * n,
+        "value": ["" if setting.value is None else str(setting.value)] * n,
+        "seed": [seed] * n, "episode": np.arange(n), "outcome": label,
+        **{k: o[k] for k in metrics.RATE_METRICS},
+        "steps": o["steps"], "return": o["return"],
+        "time_to_capture": np.where(o["success"], o["steps"] * dt, np.nan),
+        # obstacle / team / shield for a collision, empty otherwise (an extra column of the table)
+        "collision_kind": np.where(o["collision"], np.asarray(COLLISION_KINDS)[o["collision_kind"]], ""),
+    })  # fmt: skip
+
+
+def _write_json(obj, path: Path) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+    tmp.replace(path)
+
+
+def _check_resume(out_dir: Path, meta: dict) -> None:
+    path = out_dir / "eval_meta.json"
+    if path.is_file():
+        old = json.loads(path.read_text())
+        diff = [k for k in meta if old.get(k) != meta[k]]
+        if diff:
+            k = diff[0]
+            raise EvalConfigError(
+                f"{out_dir} holds an evaluation with {k}={old.get(k)!r}, not {meta[k]!r}; "
+                "resume with the same settings or use a new hydra.run.dir"
+            )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(meta, path)
+
+
+def evaluate_suite(
+    source: PolicySource,
+    suite,
+    out_dir: str | Path,
+    *,
+    episodes=None,
+    seeds=None,
+    env_overrides: dict | None = None,
+    env_factory: EnvFactory | None = None,
+    deterministic: bool = True,
+    device: str = "cpu",
+    seed_offset: int = 10_000,
+    stats: dict | None = None,
+    tracker=None,
+    log: Callable[[str], None] = print,
+) -> dict[str, dict]:
+    """Evaluate `source` on every setting of `suite`; skip settings already written in `out_dir`.
+
+    `tracker`, when given, has `log_setting(name, summary, table)` (see `pursuit.eval_app.Tracker`).
+    """
+    num_episodes, seed_list = resolve_counts(suite, episodes, seeds)
+    if suite.profile is not None and suite.profile != source.profile:
+        raise EvalConfigError(
+            f"suite {suite.name!r} requires observation profile {suite.profile!r} but {source.method} reads "
+            f"{source.profile!r}; evaluate a {suite.profile} checkpoint or drop suite.profile"
+        )
+    settings = suite_settings(suite)
+    out_dir = Path(out_dir)
+    stats = dict(stats or {})
+    meta = {
+        "method": source.method, "suite": suite.name, "parameter": suite.parameter,
+        "stage": int(suite.stage), "map": str(suite.map),
+        "settings": [s.name for s in settings], "episodes": num_episodes, "seeds": seed_list,
+        "deterministic": deterministic, "seed_offset": seed_offset, "profile": source.profile,
+        "env_overrides": {k: v for k, v in (env_overrides or {}).items() if v is not None},
+        "source": source.meta,
+    }  # fmt: skip
+    _check_resume(out_dir, meta)
+    if env_factory is None:
+
+        def env_factory(env_cfg, setting, n):
+            return make_eval_env(source.config, env_cfg, setting, n, device=device)
+
+    summaries: dict[str, dict] = {}
+    tables = []
+    for setting in settings:
+        setting_dir = out_dir / "settings" / setting.name
+        done_table, done_summary = setting_dir / "episodes.csv", setting_dir / "summary.json"
+        if done_table.is_file() and done_summary.is_file():
+            log(f"[{setting.name}] already evaluated, skipped")
+            tables.append(metrics.read_csv(done_table))
+            summaries[setting.name] = json.loads(done_summary.read_text())
+            continue
+        env_cfg = setting_env_config(source.env_config, setting, env_overrides)
+        env = None
+        seed_tables = []
+        for seed in seed_list:
+            seed_file = setting_dir / f"seed_{seed}.csv"
+            if seed_file.is_file():
+                seed_tables.append(metrics.read_csv(seed_file))
+                continue
+            if env is None:
+                env = env_factory(env_cfg, setting, num_episodes)
+                policy = source.make_policy(env, env_cfg)
+            _reseed(env, seed_offset + seed)
+            start = time.perf_counter()
+            outcome = run_episodes(env, policy, int(env_cfg.max_steps), deterministic=deterministic)
+            elapsed = time.perf_counter() - start
+            table = episode_table(
+                outcome,
+                method=source.method,
+                suite=suite.name,
+                setting=setting,
+                seed=seed,
+                dt=float(env_cfg.dt),
+            )
+            metrics.write_csv(table, seed_file)
+            seed_tables.append(table)
+            log(
+                f"[{setting.name}] seed {seed}: success {table['success'].mean():.3f}, collision "
+                f"{table['collision'].mean():.3f}, {num_episodes / elapsed:.1f} episodes/s"
+            )
+        if env is not None:
+            env.close()
+        table = metrics.concat_tables(seed_tables)
+        summary = metrics.summarise(table, **stats)
+        summary.update(setting=setting.name, value=setting.value, method=source.method, suite=suite.name)
+        metrics.write_csv(table, done_table)
+        _write_json(summary, done_summary)
+        if tracker is not None:
+            tracker.log_setting(setting.name, summary, table)
+        tables.append(table)
+        summaries[setting.name] = summary
+    metrics.write_csv(metrics.concat_tables(tables), out_dir / "episodes.csv")
+    _write_json({"meta": meta, "settings": summaries}, out_dir / "summary.json")
+    return summaries

@@ -1,0 +1,93 @@
+"""Tracker set-up (torchrl loggers) and the metrics of one training batch."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from torchrl.record.loggers import Logger, get_logger
+
+EPISODE_FLAGS = ("success", "clean_success", "collision", "timeout")
+
+
+def run_name(cfg) -> str:
+    return cfg.logger.name or f"{cfg.baseline.name}_s{cfg.seed}"
+
+
+def make_logger(cfg, output_dir: str | Path, extra_config: dict | None = None) -> Logger | None:
+    """A torchrl logger writing under ``output_dir``: one run per job, grouped by baseline, named
+    by baseline and seed, with the full resolved config attached."""
+    backend = cfg.logger.backend
+    if backend == "none":
+        return None
+    config = OmegaConf.to_container(cfg, resolve=True)
+    config.update(extra_config or {})
+    name = run_name(cfg)
+    if backend == "wandb":
+        wandb_kwargs = {
+            "offline": cfg.logger.mode == "offline",
+            "mode": cfg.logger.mode,
+            "project": cfg.logger.project,
+            "group": cfg.logger.group or cfg.baseline.name,
+            "job_type": cfg.logger.job_type,
+            "config": config,
+            "log_env_packages": False,
+        }
+        return get_logger("wandb", logger_name=str(output_dir), experiment_name=name,
+                          wandb_kwargs=wandb_kwargs)
+    if backend == "tensorboard":
+        from pursuit.extras import require_extra
+
+        require_extra("tensorboard", "tensorboard", "logger=tensorboard")
+    logger = get_logger(backend, logger_name=str(Path(output_dir) / backend), experiment_name=name)
+    logger.log_hparams(_flatten(config))
+    return logger
+
+
+def _flatten(tree: dict, prefix: str = "") -> dict:
+    flat = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value if isinstance(value, (int, float, str, bool)) else str(value)
+    return flat
+
+
+def episode_metrics(data) -> dict[str, float]:
+    """Per-episode metrics of the episodes that ended in a collected batch ``[E, T]``.
+
+    Reads the env's root ``("next", "info", ...)`` entries at done steps; nan when no episode
+    ended. (The curriculum window takes its own outcomes: ``curriculum.PeriodOutcomes``.)
+    """
+    done = data.get(("next", "done")).squeeze(-1)
+    info = data.get(("next", "info"))[done]
+    metrics = {"episode/count": float(done.sum())}
+    for flag in EPISODE_FLAGS:
+        if flag in info.keys():
+            metrics[f"episode/{flag}"] = _mean(info.get(flag))
+    if "episode_steps" in info.keys():
+        metrics["episode/length"] = _mean(info.get("episode_steps"))
+    # The team return (SPEC §6: the mean reward over alive pursuers, summed over the episode).
+    has_return = "episode_return" in info.keys()
+    metrics["episode/return"] = _mean(info.get("episode_return")) if has_return else math.nan
+    explored = data.get(("next", "info", "explored_ratio"), None)
+    if explored is not None:
+        metrics["episode/explored_ratio"] = _mean(explored[done]) if bool(done.any()) else math.nan
+        metrics["env/explored_ratio"] = _mean(explored)
+    return metrics
+
+
+def reward_term_metrics(data) -> dict[str, float]:
+    """Mean per-agent, per-step value of each reward term ``("next", "agents", "info", "r_<term>")``."""
+    agents_info = data.get(("next", "agents", "info"), None)
+    if agents_info is None:
+        return {}
+    return {f"reward/{key[2:]}": _mean(agents_info.get(key)) for key in agents_info.keys()
+            if isinstance(key, str) and key.startswith("r_")}
+
+
+def _mean(x: torch.Tensor) -> float:
+    return float(x.float().mean()) if x.numel() else math.nan

@@ -1,0 +1,186 @@
+"""Actor and critic builders: torchrl modules only, nothing about the game.
+
+- Actor: ``MultiAgentMLP`` (one set of parameters for all agents, each agent reading its own
+  observation) → ``NormalParamExtractor`` → ``ProbabilisticActor`` with a ``TanhNormal`` over the
+  4-D action in [-1, 1]. The recurrent variant puts a torchrl ``GRUModule`` in front of the MLP head.
+- Critic: decentralised (IPPO): ``MultiAgentMLP(centralised=False, share_params=True)`` on each
+  agent's observation. Centralised (MAPPO): the same network on the global ``"state"`` with the
+  agent's one-hot index appended, so the shared network can still give each agent its own value
+  (the rewards are per agent). Project choice: the MAPPO paper's "state + agent id" input.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import TensorDictPrimer
+from torchrl.modules import GRUModule, MultiAgentMLP, ProbabilisticActor, TanhNormal
+
+OBS = ("agents", "observation")
+ACTION = ("agents", "action")
+LOC, SCALE = ("agents", "loc"), ("agents", "scale")
+FEATURES = ("agents", "features")
+HIDDEN = ("agents", "rnn_hidden")
+VALUE = ("agents", "state_value")
+STATE = "state"
+
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+
+
+class AgentsGRU(TensorDictModuleBase):
+    """A torchrl ``GRUModule`` run over every agent of the ``agents`` group.
+
+    ``GRUModule`` treats the last batch dim as time in recurrent mode, while a collected batch is
+    laid out ``[..., time, agent]``. This wrapper only moves the agent dim in front of time and
+    back, and expands the root ``is_init`` flag to every agent; the recurrence is torchrl's.
+    The hidden state is read from ``("agents", "rnn_hidden")`` and written to
+    ``("next", "agents", "rnn_hidden")``, where the env's primer and ``step_mdp`` expect it.
+    """
+
+    def __init__(self, input_size: int, hidden_size: int, num_layers: int, device=None):
+        super().__init__()
+        self.gru = GRUModule(input_size=input_size, hidden_size=hidden_size, num_layers=num_layers,
+                             in_keys=["x", "h", "is_init"], out_keys=["y", ("next", "h")], device=device)
+        self.in_keys = [OBS, HIDDEN, "is_init"]
+        self.out_keys = [FEATURES, ("next", *HIDDEN)]
+
+    def forward(self, tensordict):
+        obs = tensordict.get(OBS)
+        hidden = tensordict.get(HIDDEN, None)
+        is_init = tensordict.get("is_init")
+        n_agents = obs.shape[-2]
+        recurrent = self.gru.recurrent_mode
+        if recurrent:  # [..., T, n, F] -> [..., n, T, F]
+            obs = obs.movedim(-2, -3)
+            hidden = hidden.movedim(-3, -4) if hidden is not None else None
+            is_init = is_init.unsqueeze(-3).expand(*obs.shape[:-1], 1)
+        else:
+            is_init = is_init.unsqueeze(-2).expand(*obs.shape[:-1], 1)
+        sub = TensorDict({"x": obs, "is_init": is_init}, batch_size=obs.shape[:-1])
+        if hidden is not None:
+            sub.set("h", hidden)
+        sub = self.gru(sub)
+        features, next_hidden = sub.get("y"), sub.get(("next", "h"))
+        if recurrent:
+            features, next_hidden = features.movedim(-3, -2), next_hidden.movedim(-4, -3)
+        assert features.shape[-2] == n_agents
+        tensordict.set(FEATURES, features)
+        tensordict.set(("next", *HIDDEN), next_hidden)
+        return tensordict
+
+
+class AgentStateInput(nn.Module):
+    """``state [..., S]`` → ``[..., n_agents, S + n_agents]``: the global state with each agent's
+    one-hot index, the per-agent input of the centralised critic."""
+
+    def __init__(self, n_agents: int):
+        super().__init__()
+        self.n_agents = n_agents
+        self.register_buffer("eye", torch.eye(n_agents), persistent=False)
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        shape = (*state.shape[:-1], self.n_agents)
+        per_agent = state.unsqueeze(-2).expand(*shape, state.shape[-1])
+        return torch.cat([per_agent, self.eye.expand(*shape, -1)], -1)
+
+
+class GuidancePrior(nn.Module):
+    """The base command of a residual actor (``model.guidance_prior``), as a pre-tanh offset.
+
+    Fly along the guidance direction g (body frame, SPEC §5) at the highest speed the body-frame
+    bounds allow, scaled along g so the direction survives saturation, and turn toward g:
+
+        v = s * v_x_max * g,   s = min(1, min_k bound_k / |v_x_max * g_k|)
+        yaw rate = clip(k_psi * atan2(g_y, g_x))
+
+    The actor's loc is this command's atanh (at ``saturation`` of full scale) plus the network's
+    output, so an untrained actor follows the planner and learning shapes the local control around
+    it: obstacle clearance, the chase, the spread of the team. It reads only the pursuer's own
+    guidance channel, so it adds no communication. Where g is zero (no path) it adds nothing.
+    """
+
+    def __init__(self, guidance: slice, max_speed, yaw_gain: float = 2.0, saturation: float = 0.95):
+        super().__init__()
+        self.guidance = guidance
+        self.register_buffer("bound", torch.as_tensor(max_speed, dtype=torch.float32))
+        self.yaw_gain = float(yaw_gain)
+        self.saturation = float(saturation)
+
+    def forward(self, observation: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
+        g = observation[..., self.guidance]
+        v = g * self.bound[0]
+        scale = (self.bound / v.abs().clamp_min(1e-6)).amin(-1, keepdim=True).clamp(max=1.0)
+        yaw = (self.yaw_gain * torch.atan2(g[..., 1:2], g[..., 0:1])).clamp(-1.0, 1.0)
+        command = torch.cat([v * scale / self.bound, yaw], -1)
+        return loc + torch.atanh(command * self.saturation)
+
+
+def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu",
+               prior: GuidancePrior | None = None) -> ProbabilisticActor:
+    """The stochastic policy; ``action_spec`` is the env's (full) action spec. With ``prior`` the
+    actor is residual: the prior's command is added to the network's loc."""
+    action_dim = action_spec[ACTION].shape[-1]
+    activation = ACTIVATIONS[model_cfg.activation]
+    if model_cfg.name == "gru":
+        head_inputs, head_key = model_cfg.gru_hidden, FEATURES
+    else:
+        head_inputs, head_key = obs_dim, OBS
+    head = TensorDictModule(
+        nn.Sequential(
+            MultiAgentMLP(n_agent_inputs=head_inputs, n_agent_outputs=2 * action_dim, n_agents=n_agents,
+                          centralized=False, share_params=True, num_cells=list(model_cfg.actor_cells),
+                          activation_class=activation, device=device),
+            # model.init_std: the std (before the tanh) where the network outputs zero, i.e. at
+            # initialisation. Default 1.0, torchrl's; lower values trained into hovering
+            # (docs/training.md).
+            NormalParamExtractor(scale_mapping=f"biased_softplus_{model_cfg.init_std}"),
+        ),
+        in_keys=[head_key],
+        out_keys=[LOC, SCALE],
+    )
+    modules = [head]
+    if model_cfg.name == "gru":
+        modules.insert(0, AgentsGRU(obs_dim, model_cfg.gru_hidden, model_cfg.gru_layers, device))
+    if prior is not None:
+        modules.append(TensorDictModule(prior.to(device), in_keys=[OBS, LOC], out_keys=[LOC]))
+    module = TensorDictSequential(*modules) if len(modules) > 1 else head
+    bounds = action_spec[ACTION].space
+    return ProbabilisticActor(
+        module=module,
+        spec=action_spec,
+        in_keys=[LOC, SCALE],
+        out_keys=[ACTION],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": bounds.low[(0,) * (bounds.low.ndim - 1)].to(device),
+                             "high": bounds.high[(0,) * (bounds.high.ndim - 1)].to(device)},
+        return_log_prob=True,
+    )
+
+
+def make_critic(model_cfg, critic: str, obs_dim: int, state_dim: int, n_agents: int,
+                device="cpu") -> TensorDictModule:
+    """Per-agent values at ``("agents", "state_value")`` [..., n_agents, 1]."""
+    activation = ACTIVATIONS[model_cfg.activation]
+    if critic == "centralised":
+        inputs, in_key, prefix = state_dim + n_agents, STATE, [AgentStateInput(n_agents)]
+    else:
+        inputs, in_key, prefix = obs_dim, OBS, []
+    mlp = MultiAgentMLP(n_agent_inputs=inputs, n_agent_outputs=1, n_agents=n_agents, centralized=False,
+                        share_params=True, num_cells=list(model_cfg.critic_cells),
+                        activation_class=activation, device=device)
+    return TensorDictModule(nn.Sequential(*prefix, mlp), in_keys=[in_key], out_keys=[VALUE])
+
+
+def make_recurrent_primer(model_cfg, n_agents: int) -> TensorDictPrimer | None:
+    """The env transform that zero-initialises the GRU state at reset (None for feed-forward)."""
+    if model_cfg.name != "gru":
+        return None
+    # Nested in an ``agents`` Composite of shape [n_agents], so the primed ``agents`` entry carries
+    # the agent dim the collector's stacked buffer expects even before the env writes into it.
+    hidden = Unbounded(shape=(n_agents, model_cfg.gru_layers, model_cfg.gru_hidden))
+    return TensorDictPrimer(
+        Composite({HIDDEN[0]: Composite({HIDDEN[1]: hidden}, shape=(n_agents,))}), expand_specs=True
+    )

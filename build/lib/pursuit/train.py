@@ -1,0 +1,343 @@
+"""`pursuit-train`: PPO (IPPO or MAPPO) on PursuitEnv through the curriculum, as a Hydra app.
+
+The loop follows torchrl's multi-agent PPO recipe (``sota-implementations/multiagent/mappo_ippo.py``):
+collect a batch with ``Collector``, compute the multi-agent GAE with the loss's value estimator, run
+a few epochs of minibatches from a replay buffer, log, checkpoint. IPPO and MAPPO differ only in
+the critic builder and the loss class, both chosen by config.
+
+    pursuit-train                                   # OURS-LITE, wandb offline
+    pursuit-train baseline=ctde_mappo logger=csv
+    pursuit-train -m baseline=ours_lite,full_obs seed=0,1,2
+    pursuit-train train.resume=auto                 # continue the latest run of this baseline+seed
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+from torchrl.modules import set_recurrent_mode
+from tqdm import tqdm
+
+from pursuit import checkpoint as ckpt
+from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_stage, signature
+from pursuit.cli_args import is_pursuit_error
+from pursuit.config import CONF_DIR as CONF_PATH
+from pursuit.config import validate
+from pursuit.curriculum import Curriculum, PeriodOutcomes
+from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
+
+LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
+# Written by the shifted GAE; torchrl's losses mask the samples it marks False.
+SHIFTED_VALID = "shifted_valid"
+DIAGNOSTIC_KEYS = ("entropy", "kl_approx", "clip_fraction", "explained_variance", "ESS")
+
+
+def train(cfg: DictConfig, output_dir: str | Path) -> dict:
+    """Train one run; returns the last iteration's metrics."""
+    validate(cfg)
+    output_dir = Path(output_dir)
+    seed_everything(cfg.seed)
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+    device = torch.device(cfg.device)
+    recurrent = cfg.model.name == "gru"
+    frames_per_batch = cfg.train.num_envs * cfg.train.rollout_steps
+    n_iterations = max(1, cfg.train.total_frames // frames_per_batch)
+    resume_path = ckpt.resolve_resume(cfg.train.resume, output_dir, cfg.baseline.name, cfg.seed)
+    payload = ckpt.load_checkpoint(resume_path) if resume_path is not None else None
+
+    # Env, curriculum, models, loss
+    curriculum = Curriculum.from_config(cfg.train.curriculum)
+    env = make_env(cfg, cfg.train.num_envs, device)
+    env.set_seed(cfg.seed)
+    policy = make_policy(cfg, env)
+    critic = make_critic(cfg, env)
+    loss_module = make_loss(cfg, policy, critic)
+    optim = torch.optim.Adam(loss_module.parameters(), cfg.train.lr)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optim, lr_factor(cfg.train, n_iterations))
+
+    # Resume
+    iteration, frames = 0, 0
+    if payload is not None:
+        ckpt.check_compatible(payload, signature(cfg, env), resume_path)
+        try:
+            loss_module.load_state_dict(payload["loss"])
+        except RuntimeError as exc:
+            raise ckpt.CheckpointError(f"checkpoint {resume_path}: weights do not fit this config "
+                                       f"({str(exc).splitlines()[0]})") from exc
+        optim.load_state_dict(payload["optimizer"])
+        scheduler.load_state_dict(payload["scheduler"])
+        # The optimiser's and the schedule's saved lr would win over train.lr, and the run's config
+        # would then claim an lr it does not use: this run's train.lr is the schedule's base, and the
+        # current lr is that base at the restored schedule position.
+        scheduler.base_lrs = [float(cfg.train.lr)] * len(optim.param_groups)
+        factor = scheduler.lr_lambdas[0](scheduler.last_epoch)
+        for group in optim.param_groups:
+            group["initial_lr"] = float(cfg.train.lr)
+            group["lr"] = float(cfg.train.lr) * factor
+        scheduler._last_lr = [group["lr"] for group in optim.param_groups]
+        curriculum.load_state_dict(payload["curriculum"])
+        iteration, frames = payload["iteration"], payload["frames"]
+        print(f"pursuit-train: resuming {resume_path} at iteration {iteration}, {frames} frames",
+              file=sys.stderr)
+    set_stage(env, curriculum.stage)
+    if iteration >= n_iterations:
+        print(f"pursuit-train: {resume_path} already holds all {n_iterations} iterations; nothing to do",
+              file=sys.stderr)
+        return payload["metrics"]
+
+    collector = Collector(
+        env,
+        policy,
+        device=device,
+        storing_device=device,
+        frames_per_batch=frames_per_batch,
+        total_frames=max(0, n_iterations - iteration) * frames_per_batch,
+        auto_register_policy_transforms=False,  # make_env adds the GRU's InitTracker and primer
+    )
+    if payload is not None:
+        # A checkpoint is an episode boundary: the unbroken run resets its envs right after
+        # saving, so restoring the random state and resetting here continues it exactly.
+        ckpt.restore_rng_state(payload["rng"], env_generators(env))
+        collector.reset()
+
+    # Recurrent minibatches are whole [rollout_steps] chunks, so the storage holds one per sub-env.
+    chunk = cfg.train.rollout_steps if recurrent else 1
+    replay_buffer = ReplayBuffer(
+        storage=LazyTensorStorage(frames_per_batch // chunk, device=device),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=cfg.train.minibatch_size // chunk,
+    )
+    n_minibatches = frames_per_batch // cfg.train.minibatch_size
+    train_keys = train_keys_of(loss_module)
+
+    logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
+    checkpoint_dir = output_dir / "checkpoints"
+    # A time-limited run ends at its time budget long before its frame total (the default 50 M), so
+    # its bar counts seconds of the budget, and the frames go in the postfix; otherwise it counts frames.
+    timed = bool(cfg.train.time_limit_min)
+    if timed:
+        bar = tqdm(total=round(60.0 * cfg.train.time_limit_min), unit="s", dynamic_ncols=True,
+                   disable=not cfg.train.progress, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} s "
+                   "[{elapsed}<{remaining}{postfix}]")
+    else:
+        bar = tqdm(total=n_iterations * frames_per_batch, initial=frames, unit="frames", dynamic_ncols=True,
+                   disable=not cfg.train.progress)
+    metrics: dict = {}
+    run_start = time.perf_counter()
+    deadline = run_start + 60.0 * cfg.train.time_limit_min if cfg.train.time_limit_min else None
+    iteration_start = time.perf_counter()
+    # The window's feed: uncut episodes only, a checkpoint period's at its end (curriculum.py).
+    window_feed = PeriodOutcomes(cfg.train.checkpoint_every, cfg.train.rollout_steps, cfg.env.max_steps,
+                                 start=iteration)
+    for data in collector:
+        collect_time = time.perf_counter() - iteration_start
+        iteration += 1
+        frames += data.numel()
+
+        with torch.no_grad():
+            # No params: the shifted single call (see make_loss) needs the same parameters at t
+            # and t + 1, and without params the estimator runs the critic as it is.
+            loss_module.value_estimator(data)
+        replay_buffer.empty()
+        # The loss reads a few keys of the ~65 a batch carries (info, the 338-D state, "next"):
+        # storing only those makes every minibatch sample copy a fraction of the bytes.
+        train_data = data.select(*train_keys, strict=False)
+        replay_buffer.extend(train_data if recurrent else train_data.reshape(-1))
+
+        update_start = time.perf_counter()
+        training_tds = []
+        with set_recurrent_mode(recurrent):
+            for _ in range(cfg.train.num_epochs):
+                for _ in range(n_minibatches):
+                    loss_vals = loss_module(replay_buffer.sample())
+                    loss_value = sum(loss_vals[key] for key in LOSS_KEYS)
+                    loss_value.backward()
+                    grad_norm = torch.nn.utils.clip_grad_norm_(
+                        loss_module.parameters(), cfg.train.max_grad_norm or float("inf")
+                    )
+                    optim.step()
+                    optim.zero_grad()
+                    training_tds.append(loss_vals.select(*LOSS_KEYS, *DIAGNOSTIC_KEYS, strict=False)
+                                        .detach().set("grad_norm", grad_norm))
+        scheduler.step()
+        collector.update_policy_weights_()
+        update_time = time.perf_counter() - update_start
+
+        # Curriculum and metrics; the episode/* metrics are over every episode that ended.
+        episodes = episode_metrics(data)
+        success, uncut_count = window_feed.add(data, iteration)
+        episodes["episode/uncut_count"] = float(uncut_count)
+        promoted = curriculum.record(success, data.numel())
+        if promoted:
+            set_stage(env, curriculum.stage)
+            minutes = (time.perf_counter() - run_start) / 60.0
+            bar.write(f"pursuit-train: stage {curriculum.stage} at {frames} frames ({minutes:.1f} min), "
+                      f"promoted by {curriculum.promotion_reasons[-1]}")
+        iteration_time = time.perf_counter() - iteration_start
+        losses = torch.stack(training_tds).float().mean()
+        metrics = {
+            **episodes,
+            **reward_term_metrics(data),
+            **{f"train/{k}": float(v) for k, v in losses.items()},
+            "train/lr": scheduler.get_last_lr()[0],
+            "curriculum/stage": curriculum.stage,
+            "curriculum/recent_success": curriculum.success_rate,
+            "curriculum/gate_tau": curriculum.gate_tau or 0.0,
+            "time/frames_per_s": data.numel() / iteration_time,
+            "time/collect_s": collect_time,
+            "time/update_s": update_time,
+            "time/elapsed_s": time.perf_counter() - run_start,
+            "frames": frames,
+            "iteration": iteration,
+        }
+        if logger is not None and iteration % cfg.logger.log_every == 0:
+            logger.log_metrics(metrics, step=frames)
+        batch_success = episodes.get("episode/success", float("nan"))
+        postfix = {"stage": curriculum.stage, "success": f"{batch_success:.2f}",
+                   "fps": f"{metrics['time/frames_per_s']:.0f}"}
+        if timed:
+            bar.update(min(round(time.perf_counter() - run_start), bar.total) - bar.n)
+            postfix["frames"] = f"{frames / 1e6:.2f}M"
+        else:
+            bar.update(data.numel())
+        bar.set_postfix(postfix)
+
+        # Checkpoint; a periodic one also restarts every episode (see the resume comment above).
+        out_of_time = deadline is not None and time.perf_counter() >= deadline
+        last = iteration >= n_iterations or out_of_time
+        periodic = cfg.train.checkpoint_every > 0 and iteration % cfg.train.checkpoint_every == 0
+        if periodic or last:
+            ckpt.save_checkpoint(
+                {
+                    "iteration": iteration,
+                    "frames": frames,
+                    "baseline": cfg.baseline.name,
+                    "seed": cfg.seed,
+                    "config": OmegaConf.to_yaml(cfg, resolve=True),
+                    "compat": signature(cfg, env),
+                    "policy": policy.state_dict(),
+                    "critic": critic.state_dict(),
+                    "loss": loss_module.state_dict(),
+                    "optimizer": optim.state_dict(),
+                    "scheduler": scheduler.state_dict(),
+                    "curriculum": curriculum.state_dict(),
+                    "rng": ckpt.rng_state(env_generators(env)),
+                    "metrics": metrics,
+                },
+                checkpoint_dir,
+                iteration,
+                keep=cfg.train.keep_checkpoints,
+                periodic=periodic,
+            )
+            if not last:
+                collector.reset()
+                window_feed.restart(iteration)
+        if out_of_time:
+            print(f"pursuit-train: time limit of {cfg.train.time_limit_min} min reached at {frames} frames",
+                  file=sys.stderr)
+            break
+        iteration_start = time.perf_counter()
+
+    bar.close()
+    collector.shutdown()
+    if logger is not None:
+        logger.close()
+    return metrics
+
+
+def train_keys_of(loss_module) -> list:
+    """The batch entries the PPO epochs read: the loss's inputs at time t, GAE's outputs, and the
+    shifted GAE's validity mask."""
+    keys = loss_module.tensor_keys
+    train_keys = [k for k in loss_module.in_keys if not (isinstance(k, tuple) and k[0] == "next")]
+    return train_keys + [keys.advantage, keys.value_target, keys.value, SHIFTED_VALID]
+
+
+def lr_factor(train_cfg, n_iterations: int):
+    """The learning-rate multiplier per iteration for ``torch.optim.lr_scheduler.LambdaLR``."""
+    final = train_cfg.lr_final_fraction
+    if train_cfg.lr_schedule == "linear":
+        return lambda it: 1.0 - (1.0 - final) * min(it / n_iterations, 1.0)
+    if train_cfg.lr_schedule == "cosine":
+        return lambda it: final + (1.0 - final) * 0.5 * (1.0 + np.cos(np.pi * min(it / n_iterations, 1.0)))
+    return lambda it: 1.0
+
+
+def seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    random.seed(seed)
+
+
+def env_generators(env) -> dict[str, torch.Generator]:
+    """Every ``torch.Generator`` held by the base env or a transform, by attribute path."""
+    owners = {"env": env.base_env, **{f"transform{i}": t for i, t in enumerate(env.transform)}}
+    return {f"{name}.{attr}": value for name, owner in owners.items()
+            for attr, value in vars(owner).items() if isinstance(value, torch.Generator)}
+
+
+# An absolute path: Hydra resolves a relative one against the package (`pkg://`), and conf/ lives
+# beside the package, not inside it.
+CONF_DIR = str(CONF_PATH)  # Hydra takes a str; pursuit.config.CONF_DIR is the one definition
+
+
+@hydra.main(version_base=None, config_path=CONF_DIR, config_name="config")
+def _hydra_main(cfg: DictConfig) -> float:
+    try:
+        metrics = train(cfg, HydraConfig.get().runtime.output_dir)
+    except Exception as exc:
+        # Exit here rather than let Hydra report a failed job: it would add its own line first.
+        if is_bad_input(exc):
+            exit_with(exc)
+        raise
+    return float(metrics.get("episode/success", float("nan")))
+
+
+def is_bad_input(exc: BaseException) -> bool:
+    """Config and checkpoint problems (Hydra, omegaconf, or a pursuit ValueError subclass); a
+    library's own ValueError is a bug to see in full."""
+    if isinstance(exc, (HydraException, OmegaConfBaseException)):
+        return True
+    return is_pursuit_error(exc)
+
+
+def exit_with(exc: BaseException) -> None:
+    """Print the error on one line and exit with code 2."""
+    text = str(exc)
+    cause = exc.__cause__
+    if isinstance(cause, OmegaConfBaseException) and str(cause) not in text:
+        text = f"{text}: {cause}"  # Hydra wraps omegaconf's message, which names the key
+    text = re.sub(r"\s+", " ", text).strip()
+    print(f"pursuit-train: error: {text}", file=sys.stderr)
+    sys.exit(2)
+
+
+def main() -> None:
+    # With full errors on, Hydra re-raises composition errors (a typo'd key, an unknown
+    # baseline) instead of printing several lines and exiting 1; they become one line here.
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        _hydra_main()
+    except Exception as exc:
+        if is_bad_input(exc):
+            exit_with(exc)
+        raise
+
+
+if __name__ == "__main__":
+    main()
