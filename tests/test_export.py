@@ -12,9 +12,10 @@ from omegaconf import OmegaConf
 ort = pytest.importorskip("onnxruntime", reason="the export extra: pip install -e '.[export]'")
 pytest.importorskip("onnxscript", reason="the export extra: pip install -e '.[export]'")
 
+from pursuit.config import CONF_DIR as PURSUIT_CONF_DIR
 from pursuit.export import export_actor, main  # noqa: E402
 
-CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+CONF_DIR = str(PURSUIT_CONF_DIR)
 
 
 def save_untrained_checkpoint(directory: Path, *overrides) -> Path:

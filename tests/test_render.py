@@ -13,13 +13,14 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from pursuit.config import CONF_DIR as PURSUIT_CONF_DIR
 from pursuit.curves import CurvesError, moving_average, plot_training_curves, read_run, stage_changes
 from pursuit.render import EpisodeRecord, band_edges, obstacle_faces, plot_trajectory_3d, plot_z_slices
 from pursuit.render_app import main
 from pursuit.render_video import episode_frames, frame_steps, mp4_available
 from pursuit.world import VoxelMap
 
-CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+CONF_DIR = str(PURSUIT_CONF_DIR)
 
 
 def synthetic_record(steps=30, crash_step=20, capture=True) -> EpisodeRecord:
