@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 ort = pytest.importorskip("onnxruntime", reason="the export extra: pip install -e '.[export]'")
 pytest.importorskip("onnxscript", reason="the export extra: pip install -e '.[export]'")
 
-from pursuit.config import CONF_DIR as PURSUIT_CONF_DIR
+from pursuit.config import CONF_DIR as PURSUIT_CONF_DIR  # noqa: E402
 from pursuit.export import export_actor, main  # noqa: E402
 
 CONF_DIR = str(PURSUIT_CONF_DIR)
