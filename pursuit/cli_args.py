@@ -33,10 +33,18 @@ def is_pursuit_error(exc: BaseException) -> bool:
     return isinstance(exc, ValueError) and type(exc).__module__.startswith("pursuit")
 
 
+def one_line(err: BaseException) -> str:
+    """The message of `err` on one line, with the omegaconf cause Hydra wraps (it names the key)."""
+    text = str(err)
+    if err.__cause__ is not None and str(err.__cause__) not in text:
+        text = f"{text}: {err.__cause__}"
+    return re.sub(r"\s+", " ", text).strip()
+
+
 def print_error(prog: str, err: BaseException) -> int:
-    """Print `err` to stderr on one line after `prog: ` and return the exit code 2."""
-    text = re.sub(r"\s+", " ", str(err)).strip()
-    print(f"{prog}: {text}", file=sys.stderr)
+    """The one error path of every pursuit CLI: `err` on one line after `prog: ` on stderr; returns
+    the exit code 2."""
+    print(f"{prog}: {one_line(err)}", file=sys.stderr)
     return 2
 
 

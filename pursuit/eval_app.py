@@ -6,13 +6,13 @@ Kept apart from `pursuit.evaluate` (the batched evaluation itself, usable from P
 from __future__ import annotations
 
 import os
-import re
 import sys
 from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from pursuit.cli_args import print_error
 from pursuit.config import CONF_DIR
 from pursuit.eval_config import SUITES, EvalConfigError, register_configs
 from pursuit.evaluate import evaluate_suite
@@ -120,14 +120,6 @@ def _precheck(argv: list[str]) -> None:
                     raise EvalConfigError(f"unknown suite {name!r}; use one of {', '.join(known)}")
 
 
-def _one_line(err: BaseException) -> str:
-    """The message (and an omegaconf cause Hydra wraps) on one line."""
-    text = str(err)
-    if err.__cause__ is not None and str(err.__cause__) not in text:
-        text = f"{text}: {err.__cause__}"
-    return re.sub(r"\s+", " ", text).strip()
-
-
 def run_app(argv: list[str]) -> int:
     import hydra
     from hydra.core.hydra_config import HydraConfig
@@ -137,8 +129,7 @@ def run_app(argv: list[str]) -> int:
     try:
         _precheck(argv)
     except EvalConfigError as err:
-        print(f"pursuit-eval: {err}", file=sys.stderr)
-        return 2
+        return print_error("pursuit-eval", err)
     register_configs()
 
     @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="eval")
@@ -146,8 +137,7 @@ def run_app(argv: list[str]) -> int:
         try:  # caught here, or Hydra logs a second "Error executing job" line
             run(cfg, Path(HydraConfig.get().runtime.output_dir))
         except ValueError as err:
-            print(f"pursuit-eval: {_one_line(err)}", file=sys.stderr)
-            sys.exit(2)
+            sys.exit(print_error("pursuit-eval", err))
 
     # Hydra prints its own errors over several lines and exits 1; with full errors it re-raises them,
     # and every bad input becomes one line with exit code 2.
@@ -157,8 +147,7 @@ def run_app(argv: list[str]) -> int:
     try:
         app()
     except (HydraException, OmegaConfBaseException, ValueError) as err:
-        print(f"pursuit-eval: {_one_line(err)}", file=sys.stderr)
-        return 2
+        return print_error("pursuit-eval", err)
     except SystemExit as exit_:
         return int(exit_.code or 0)
     finally:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import random
-import re
 import sys
 import time
 from pathlib import Path
@@ -34,7 +33,7 @@ from tqdm import tqdm
 
 from pursuit import checkpoint as ckpt
 from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_stage, signature
-from pursuit.cli_args import is_pursuit_error
+from pursuit.cli_args import is_pursuit_error, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
 from pursuit.curriculum import Curriculum, PeriodOutcomes
@@ -317,14 +316,8 @@ def is_bad_input(exc: BaseException) -> bool:
 
 
 def exit_with(exc: BaseException) -> None:
-    """Print the error on one line and exit with code 2."""
-    text = str(exc)
-    cause = exc.__cause__
-    if isinstance(cause, OmegaConfBaseException) and str(cause) not in text:
-        text = f"{text}: {cause}"  # Hydra wraps omegaconf's message, which names the key
-    text = re.sub(r"\s+", " ", text).strip()
-    print(f"pursuit-train: error: {text}", file=sys.stderr)
-    sys.exit(2)
+    """Print the error on one line (the CLIs' one error path) and exit with code 2."""
+    sys.exit(print_error("pursuit-train: error", exc))
 
 
 def main() -> None:
