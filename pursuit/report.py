@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from pursuit import metrics
+from pursuit.eval_config import SUITES
 from pursuit.report_tables import (
     SWEEP_LABELS,
     display_name,
@@ -132,8 +133,9 @@ def write_report(
                    "Not the paper's Stage-5 game: the paper's rows are for reference only.", ""]
         md += [*main_table(results), ""]
     plots, all_series = {}, {}
-    for suite in [s for s in ("speed", "yaw", "noise", "delay", "zeroshot") if s in results] + sorted(
-        s for s in results if s not in ("main", "speed", "yaw", "noise", "delay", "zeroshot")
+    sweeps = SUITES[1:]  # the protocol's order after main
+    for suite in [s for s in sweeps if s in results] + sorted(
+        s for s in results if s not in SUITES
     ):
         by_method = results[suite]
         all_series[suite] = sweep_series(by_method)
