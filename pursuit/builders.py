@@ -16,11 +16,9 @@ from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
 from pursuit import models
 from pursuit.checkpoint import CheckpointError, check_compatible, compatibility_signature, load_checkpoint
 from pursuit.config import Config, observation_blocks
+from pursuit.env.keys import ACTION, LOG_PROB, OBS, REWARD, STATE, VALUE
 from pursuit.env.layout import masked_slice
-from pursuit.models import ACTION, OBS, STATE, VALUE
 
-REWARD = ("agents", "reward")
-LOG_PROB = ("agents", "action_log_prob")
 LOSSES = {"ippo": IPPOLoss, "mappo": MAPPOLoss}
 SHIFTED_BUDGET = 2  # extra critic slots per rollout for the shifted GAE (see make_loss)
 

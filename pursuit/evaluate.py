@@ -28,6 +28,7 @@ from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pursuit import metrics
+from pursuit.env.keys import AGENT_INFO, REWARD
 from pursuit.eval_config import EvalConfigError, Setting, resolve_counts, suite_settings
 from pursuit.policies import PolicySource
 
@@ -92,7 +93,7 @@ def run_episodes(
             if has_team_reward:  # the env's mean over alive pursuers (SPEC §6)
                 team_reward = nxt["info", "team_reward"].reshape(num_envs)
             else:
-                team_reward = nxt["agents", "reward"].reshape(num_envs, -1).mean(-1)
+                team_reward = nxt[REWARD].reshape(num_envs, -1).mean(-1)
             returns += torch.where(running, team_reward.to(returns.dtype), 0.0)
             ended = nxt["done"].reshape(num_envs) & running
             for k in flags:
@@ -117,7 +118,7 @@ def _collision_kind(step_td, num_envs: int) -> torch.Tensor:
     (also for an env that reports no such flags)."""
     kind = torch.zeros(num_envs, dtype=torch.long, device=step_td.device)
     for code in (3, 2, 1):  # the first kind in COLLISION_KINDS wins: written last
-        flag = step_td.get(("agents", "info", ("obstacle_hit", "team_hit", "shield")[code - 1]), None)
+        flag = step_td.get((*AGENT_INFO, ("obstacle_hit", "team_hit", "shield")[code - 1]), None)
         if flag is not None:
             kind = torch.where(flag.reshape(num_envs, -1).any(-1), code, kind)
     return kind

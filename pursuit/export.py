@@ -34,11 +34,9 @@ import torch
 from torch import nn
 
 from pursuit.cli_args import parse_key_values, run_cli
+from pursuit.env.keys import ACTION, HIDDEN, OBS
 
 PROG = "pursuit-export"
-OBS = ("agents", "observation")
-HIDDEN = ("agents", "rnn_hidden")
-ACTION = ("agents", "action")
 TANH_LIMIT = 1.0 - torch.finfo(torch.float32).resolution  # torchrl's safe tanh clamps at this
 
 

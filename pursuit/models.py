@@ -19,13 +19,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
 from torchrl.modules import GRUModule, MultiAgentMLP, ProbabilisticActor, TanhNormal
 
-OBS = ("agents", "observation")
-ACTION = ("agents", "action")
-LOC, SCALE = ("agents", "loc"), ("agents", "scale")
-FEATURES = ("agents", "features")
-HIDDEN = ("agents", "rnn_hidden")
-VALUE = ("agents", "state_value")
-STATE = "state"
+from pursuit.env.keys import ACTION, FEATURES, HIDDEN, LOC, OBS, SCALE, STATE, VALUE  # noqa: F401 (re-exported)
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 

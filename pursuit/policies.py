@@ -15,6 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
+from pursuit.env.keys import ACTION
 from pursuit.eval_config import EvalConfigError
 
 
@@ -46,7 +47,7 @@ class RandomPolicy:
 
     def __call__(self, td):
         action = torch.rand(self.action_shape, generator=self.generator, device=self.device) * 2 - 1
-        td.set(("agents", "action"), action)
+        td.set(ACTION, action)
         return td
 
 
@@ -74,7 +75,7 @@ def scripted_source(name: str) -> PolicySource:
     if name == "random":
 
         def make(env, env_cfg):
-            return RandomPolicy(env.full_action_spec["agents", "action"].shape, device=env.device)
+            return RandomPolicy(env.full_action_spec[ACTION].shape, device=env.device)
 
         return PolicySource("random", "full", scripted_config("random"), make, {"baseline": "random"})
     raise EvalConfigError(

@@ -23,6 +23,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from pursuit.env.keys import ACTION, OBS
 from pursuit.env.layout import BLOCKS, OBS_DIM
 from pursuit.env.observation import POS_SCALE, VEL_SCALE
 from pursuit.world import NEIGHBOUR_OFFSETS
@@ -123,5 +124,5 @@ def make_apf_pn_policy(env_config=None, **gains) -> TensorDictModule:
         kwargs.setdefault("max_speed", tuple(float(x) for x in env_config.max_speed))
         kwargs.setdefault("lidar_range", float(env_config.lidar_range))
     return TensorDictModule(
-        ApfPnController(**kwargs), in_keys=[("agents", "observation")], out_keys=[("agents", "action")]
+        ApfPnController(**kwargs), in_keys=[OBS], out_keys=[ACTION]
     )

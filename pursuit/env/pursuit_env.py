@@ -13,6 +13,7 @@ from torchrl.envs import EnvBase
 
 from pursuit.env.config import EnvConfig, resolve_env_config
 from pursuit.env.game import Game
+from pursuit.env.keys import ACTION, OBS, REWARD, STATE
 from pursuit.env.layout import OBS_DIM, STATE_DIM
 from pursuit.env.reward import TERMS
 from pursuit.env.tables import MapTables
@@ -248,14 +249,14 @@ class PursuitEnv(EnvBase):
                 None,
                 state,
             )
-        self._last_obs, self._last_critic_state = out["agents", "observation"], out["state"]
+        self._last_obs, self._last_critic_state = out[OBS], out[STATE]
         self._events = None
-        return out.exclude(("agents", "reward"))
+        return out.exclude(REWARD)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         # Detached: the game is not differentiable, and an env.rollout(policy) outside no_grad would
         # otherwise fail in the sensing kernels' out= matmuls.
-        action = tensordict.get(("agents", "action")).detach()
+        action = tensordict.get(ACTION).detach()
         state, lidar, guidance, events = self.game.step(self._state, action, self._rng)
         timer = self.game.timer
         with timer.phase("observation") if timer is not None else _null():

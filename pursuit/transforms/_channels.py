@@ -18,11 +18,12 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs.transforms import Compose, Transform, TransformedEnv
 
+# The transforms name the env keys by these aliases (re-exported by pursuit.transforms).
+from pursuit.env.keys import ACTION as ACTION_KEY  # noqa: F401
+from pursuit.env.keys import EXPLORED as EXPLORED_KEY  # noqa: F401
+from pursuit.env.keys import OBS as OBS_KEY
 from pursuit.env.layout import OBS_DIM
 
-OBS_KEY = ("agents", "observation")
-ACTION_KEY = ("agents", "action")
-EXPLORED_KEY = ("info", "explored_ratio")
 RESET_KEY = "_reset"
 PARTIAL_STEP_KEY = "_step"
 FULL_CHANNELS: tuple[int, ...] = tuple(range(OBS_DIM))
