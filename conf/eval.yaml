@@ -13,7 +13,7 @@ episodes: null
 seeds: null
 deterministic: true
 device: cpu
-threads: 0  # torch threads; 0 = torch's default
+threads: 1  # torch intra-op threads (1: the env step is many small ops); 0 = torch's default
 seed_offset: 10000
 
 tracker:

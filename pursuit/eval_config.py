@@ -93,7 +93,7 @@ class EvalAppConfig:
     seeds: Any = None  # overrides suite.seeds: a count n (seeds 0..n-1) or a list
     deterministic: bool = True  # the policy's distribution mode; false samples actions
     device: str = "cpu"
-    threads: int = 0  # torch intra-op threads; 0 keeps torch's default (1 is faster on a loaded CPU)
+    threads: int = 1  # torch intra-op threads; 0 keeps torch's default (PursuitEnv warns above 1 on CPU)
     seed_offset: int = 10_000  # env seed = seed_offset + seed, away from the training seeds
     env: Any = field(default_factory=EnvOverrides)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)

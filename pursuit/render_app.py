@@ -90,8 +90,12 @@ def log_to_tracker(tracker, paths: dict) -> None:
 
 
 def run(cfg) -> dict:
+    import torch
+
     from pursuit.eval_app import Tracker
 
+    # One intra-op thread, as the other apps: one episode is many small ops (PursuitEnv's warning).
+    torch.set_num_threads(1)
     source = _source(cfg)
     map_name = cfg.map or str(source.env_config.map)
     out = Path(cfg.out) if cfg.out else default_out_dir(source.method, map_name, int(cfg.seed))

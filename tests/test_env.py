@@ -369,3 +369,25 @@ def test_explore_bonus_pays_each_pursuer_its_own_coverage():
     td = off.reset()
     td["agents", "action"] = torch.ones(1, 4, 4)
     assert not off.step(td)["next", "agents", "info", "r_explore"].any()
+
+
+def test_a_cpu_env_with_several_threads_warns_once(monkeypatch):
+    import warnings
+
+    import pursuit.env.pursuit_env as module
+
+    monkeypatch.setattr(module, "_THREADS_WARNED", False)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            make_env(1)  # one thread: silent
+        torch.set_num_threads(2)
+        with pytest.warns(RuntimeWarning, match="torch.set_num_threads"):
+            make_env(1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            make_env(1)  # once per process
+    finally:
+        torch.set_num_threads(threads)

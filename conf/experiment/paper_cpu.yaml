@@ -7,13 +7,17 @@
 #   anyway (the fallback), so the climb ends by 6 M frames: within the 60-minute target at the
 #   ~1,700 frames/s one core trains with a second run beside it (docs/results.md);
 # - a constant lr (a schedule over total_frames would decay on a clock the time limit cuts);
-# - 90 minutes in all, leaving Stage 5 at least half an hour whatever the climb took.
+# - the residual actor (model.guidance_prior: the untrained policy flies the guidance at full
+#   speed and learning shapes the local control around it, the paper's planner/policy split):
+#   on this game the guidance alone scores 0.86 success at Stage 1 (docs/results.md), while
+#   policies trained from scratch sat at 0.2-0.4 training success after 50 minutes;
+# - 70 minutes in all.
 # The train log prints each promotion with its frame count, minutes and cause.
 defaults:
   - override /logger: csv
 
 train:
-  time_limit_min: 90
+  time_limit_min: 70
   total_frames: 1000000000
   lr_schedule: constant
   threads: 1
@@ -23,3 +27,5 @@ train:
     promote_success: 0.75
     window: 200
     stage_frames: 1500000
+model:
+  guidance_prior: true

@@ -64,6 +64,7 @@ class PursuitEnv(EnvBase):
         training_gate: bool = False,
     ):
         cfg = resolve_env_config(config)
+        _warn_threads(device)
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
@@ -271,6 +272,32 @@ class PursuitEnv(EnvBase):
             self._rng.seed()
         else:
             self._rng.manual_seed(int(seed))
+
+
+_THREADS_WARNED = False
+
+
+def _warn_threads(device) -> None:
+    """Warn once per process when the env steps on a CPU with several intra-op threads.
+
+    A step is a few hundred small tensor ops; with more than one intra-op thread each op waits at a
+    barrier for its threads, and on cores shared with other processes that wait dominates (the
+    step ran 10-30x slower at 2 threads than at 1 on the project's 2-core machine with a second
+    process running; docs/performance.md). pursuit's apps set one thread (train.threads, threads);
+    a script that builds the env itself gets this line instead of a silent slowdown."""
+    global _THREADS_WARNED
+    if _THREADS_WARNED or torch.device(device).type != "cpu" or torch.get_num_threads() <= 1:
+        return
+    _THREADS_WARNED = True
+    import warnings
+
+    warnings.warn(
+        f"PursuitEnv on CPU with {torch.get_num_threads()} torch threads: its step is many small ops, "
+        "which extra intra-op threads slow down (10-30x on a shared machine); call "
+        "torch.set_num_threads(1) before building it unless the cores are yours alone",
+        RuntimeWarning,
+        stacklevel=3,
+    )
 
 
 def _null():
