@@ -17,16 +17,29 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[dev,export,launchers]"
 	touch $(STAMP)
 
-# The main job: train OURS-LITE on Stage 1 of the Stage-5 map for 5 minutes, evaluate it on the
-# Stage-1 game, and write a report. Each run starts afresh in $(OUT), so it is repeatable.
+# The main job, ~7 minutes: (1) train OURS-LITE from scratch on Stage 1 of the Stage-5 map for 3
+# minutes and evaluate it there; (2) evaluate the shipped Stage-5 OURS-LITE checkpoint
+# (models/ours_lite_s0, docs/results.md) and APF+PN on 100 Stage-5 episodes each, with a report;
+# (3) render one Stage-5 episode of each. Each run starts afresh in $(OUT), so it is repeatable.
+SHIPPED ?= models/ours_lite_s0
 demo: $(STAMP)
 	rm -rf $(OUT)
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-train +experiment=demo hydra.run.dir=$(OUT)/train
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval checkpoint=$(OUT)/train suite=main suite.stage=1 \
-		episodes=100 seeds=[0] threads=1 hydra.run.dir=$(OUT)/eval
-	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval --out $(OUT)/report --episode-steps 600
+		episodes=100 seeds=[0] method=ours_lite_3min tracker.backend=csv hydra.run.dir=$(OUT)/eval_train
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval checkpoint=$(SHIPPED) suite=main episodes=100 seeds=[0] \
+		tracker.backend=csv hydra.run.dir=$(OUT)/eval/shipped
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval baseline=apf_pn suite=main episodes=100 seeds=[0] \
+		tracker.backend=csv hydra.run.dir=$(OUT)/eval/apf_pn
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval_train --out $(OUT)/report_train --episode-steps 600
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval --out $(OUT)/report
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-render checkpoint=$(SHIPPED) map=stage5 seed=0 video=[gif] \
+		out=$(OUT)/render/ours_lite
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-render baseline=apf_pn map=stage5 seed=0 video=[gif] \
+		out=$(OUT)/render/apf_pn
 	$(VENV)/bin/pursuit-map preview stage5 --out $(OUT)/report/stage5.png
-	@echo "demo: training log in $(OUT)/train, report in $(OUT)/report/report.md"
+	@echo "demo: training log in $(OUT)/train; reports in $(OUT)/report_train/report.md (3-minute run, Stage 1)"
+	@echo "      and $(OUT)/report/report.md (shipped OURS-LITE and APF+PN, Stage 5); episodes in $(OUT)/render"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check pursuit tests benchmarks launch

@@ -1,13 +1,16 @@
 # @package _global_
-# `make demo`: OURS-LITE on Stage 1 of the Stage-5 map for a few minutes of this CPU. The progress
-# bar and the csv log show the training success rate rising above the untrained policy's.
+# `make demo`: OURS-LITE on Stage 1 of the Stage-5 map for 3 minutes of this CPU, with the model
+# and reward of the paper preset (the residual actor over the guidance, the coverage term). The
+# progress bar counts the time budget; the csv log shows the training success rate.
 defaults:
   - override /logger: csv
 
 env:
   map: stage5
+model:
+  guidance_prior: true
 train:
-  time_limit_min: 5
+  time_limit_min: 3
   curriculum:
     start_stage: 1
     final_stage: 1
