@@ -73,8 +73,8 @@ class ModelConfig:
     """Actor and critic networks. All agents share one set of actor parameters."""
 
     name: str = "mlp"  # mlp | gru
-    # Project choice: 128x128. On this CPU the PPO update, not the env, bounds a 256x256 run
-    # (3.5 s update vs 1.3 s collection per default batch); 128x128 trains ~2x more frames per minute.
+    # Project choice: 128x128, sized so the PPO update does not dominate collection on a small CPU
+    # (docs/training.md, "Learning", gives the measurement).
     actor_cells: list[int] = field(default_factory=lambda: [128, 128])
     critic_cells: list[int] = field(default_factory=lambda: [128, 128])
     activation: str = "tanh"  # tanh | relu | elu
@@ -101,8 +101,8 @@ class CurriculumConfig:
 
 @dataclass
 class TrainConfig:
-    # Project choice: 256 x 32 = 8,192 frames per batch. Against 128 x 64, the same frames give twice
-    # the episodes in flight and ~15 % more frames/s on this CPU; measured in docs/training.md.
+    # Project choice: 256 x 32 = 8,192 frames per batch: twice the episodes in flight of 128 x 64 at
+    # the same frames (docs/training.md).
     num_envs: int = 256
     rollout_steps: int = 32  # env steps per sub-environment per iteration
     total_frames: int = 50_000_000  # env steps over all sub-environments (not agent steps)
@@ -120,8 +120,8 @@ class TrainConfig:
     keep_checkpoints: int = 3  # periodic iter_*.pt files kept besides last.pt
     resume: str | None = None  # a checkpoint file, a run dir, or "auto"
     progress: bool = True  # tqdm bar
-    # torch intra-op threads; 0 leaves torch's default. Project choice: 1, because the networks
-    # are small and a shared CPU makes extra threads spin (15x slower measured at load ~7 on 2 cores).
+    # torch intra-op threads; 0 leaves torch's default. Project choice: 1, because the networks and
+    # the env's ops are small and extra threads mostly wait (docs/performance.md, "Threads").
     threads: int = 1
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
 
