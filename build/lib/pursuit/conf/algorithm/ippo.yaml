@@ -1,3 +1,0 @@
-# Independent PPO: every agent's value conditions on its own observation; one shared critic network.
-name: ippo
-critic: decentralised

@@ -1,3 +1,0 @@
-# MAPPO: a centralised critic on the 338-D global state (plus the agent's index), decentralised actor.
-name: mappo
-critic: centralised

@@ -1,2 +1,0 @@
-# No tracker: metrics go to the progress bar only.
-backend: none

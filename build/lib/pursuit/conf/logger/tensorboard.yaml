@@ -1,2 +1,0 @@
-# torchrl TensorboardLogger: event files under <output dir>/tensorboard/ (needs the `tensorboard` extra).
-backend: tensorboard
