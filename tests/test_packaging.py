@@ -24,9 +24,18 @@ def test_every_subpackage_is_listed_in_pyproject():
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     """The wheel, built without dependencies and unpacked as site-packages would hold it."""
+    import shutil
+
+    # Built from a copy of what a clone holds, so no build/ folder lands in the repository and no
+    # stale file of an earlier build can reach the wheel.
+    src = tmp_path_factory.mktemp("src")
+    for name in ("pursuit", "conf"):
+        shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO / name, src / name)
     out = tmp_path_factory.mktemp("wheel")
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                    "-w", str(out), str(REPO)], check=True, capture_output=True, timeout=300)
+                    "-w", str(out), str(src)], check=True, capture_output=True, timeout=300)
     wheel = next(out.glob("pursuit-*.whl"))
     site = tmp_path_factory.mktemp("site")
     with zipfile.ZipFile(wheel) as z:
