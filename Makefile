@@ -32,7 +32,7 @@ demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval baseline=apf_pn suite=main episodes=100 seeds=[0] \
 		tracker.backend=csv hydra.run.dir=$(OUT)/eval/apf_pn
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval_train --out $(OUT)/report_train --episode-steps 600
-	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval --out $(OUT)/report
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval --out $(OUT)/report --no-episodes
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-render checkpoint=$(SHIPPED) map=stage5 seed=0 video=[gif] \
 		out=$(OUT)/render/ours_lite
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-render baseline=apf_pn map=stage5 seed=0 video=[gif] \
