@@ -4,8 +4,8 @@
 # baseline; only `baseline=` and `seed=` change between runs. Chosen once, before any run:
 # - promotion by success is the normal path: the recent training success (sampled actions, the
 #   last 200 episodes) reaching 0.75; a stage that does not get there in 1.5 M frames is left
-#   anyway (the fallback), so the climb ends by 6 M frames: within the 60-minute target at the
-#   ~1,700 frames/s one core trains with a second run beside it (docs/results.md);
+#   anyway (the fallback), so the climb ends by 6 M frames (~42 minutes at the ~2,400 frames/s of
+#   one quiet core; 68.6 minutes in the first run of record, on a loaded machine: docs/results.md);
 # - a constant lr (a schedule over total_frames would decay on a clock the time limit cuts);
 # - the residual actor (model.guidance_prior: the untrained policy flies the guidance at full
 #   speed and learning shapes the local control around it, the paper's planner/policy split):
