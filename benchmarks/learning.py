@@ -71,9 +71,9 @@ def main() -> None:
     print(f"{'frames':>12} {'wall s':>8} {'batch success':>14} {'recent success':>15}")
     for step in steps[:: max(1, len(steps) // args.rows)] + steps[-1:]:
         print(f"{step:>12} {elapsed[step]:>8.0f} {batch[step]:>14.3f} {recent[step]:>15.3f}")
-    # The window counts only episodes no periodic reset could cut (pursuit.curriculum.uncut_episodes),
-    # so it is unbiased but lags; its first crossing of the target is printed for the curve, and the
-    # target is judged on the evaluation.
+    # The window holds the last episodes begun in the stage (pursuit.curriculum.Curriculum), so it
+    # lags; its first crossing of the target is printed for the curve, and the target is judged on
+    # the evaluation.
     reached = next((s for s in steps if recent[s] >= TARGET), None)
     crossing = f"first at {reached} frames, {elapsed[reached]:.0f} s" if reached is not None else "never"
     print(f"training window success >= {TARGET}: {crossing}; final {recent[steps[-1]]:.3f} "

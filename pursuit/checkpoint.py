@@ -10,6 +10,8 @@ string. Keys:
 - ``policy``, ``critic``, ``loss``, ``optimizer``, ``scheduler``: state dicts;
 - ``curriculum``: :meth:`pursuit.curriculum.Curriculum.state_dict`; ``rng``: :func:`rng_state`;
 - ``logger``: the tracker's resumable state (may be absent);
+- ``episodes``: the episodes in flight (:func:`running_episodes`), so a resume continues them and a
+  checkpoint cuts none (format 3; earlier files resume with fresh episodes);
 - ``digest``: SHA-256 over every value above (:func:`payload_digest`), written at save and checked
   at load, so a flipped byte inside a tensor is refused with one line instead of loading as a
   garbage policy (a zip's own CRC is not verified by ``torch.load``). Format 1 files, written
@@ -27,8 +29,8 @@ import torch
 
 from pursuit.cache import atomic_torch_save
 
-FORMAT_VERSION = 2  # 2: with a digest
-READABLE_FORMATS = (1, 2)
+FORMAT_VERSION = 3  # 2: with a digest; 3: with the running episodes
+READABLE_FORMATS = (1, 2, 3)
 LAST = "last.pt"
 
 
@@ -187,3 +189,45 @@ def restore_rng_state(state: dict, generators: dict[str, torch.Generator] | None
     for name, generator in (generators or {}).items():
         if name in state["generators"]:
             generator.set_state(state["generators"][name])
+
+
+def running_episodes(env, collector) -> dict:
+    """What a resume needs to continue the episodes in flight rather than cut them: the base
+    env's game state (`PursuitEnv.episode_state`), every transform's buffers (the gate's step
+    counters, an action delay's ring; non-persistent ones included), and the collector's carrier,
+    the tensordict it feeds the policy next (observations, a GRU's hidden state). torchrl's
+    ``Collector.state_dict`` holds the transforms' persistent state and the policy weights, but not
+    the carrier or the env's own state, so those two are read here; ``_carrier`` is private to the
+    collector, and this is its one use."""
+    buffers = [{name: buf.clone() for name, buf in t.named_buffers(recurse=False)} for t in env.transform]
+    return {"env": env.base_env.episode_state(), "transforms": buffers,
+            "carrier": [[list(key), value.clone()] for key, value in _leaves(collector._carrier)],
+            "batch_size": list(collector._carrier.batch_size)}
+
+
+def _leaves(td):
+    """(key tuple, tensor) of every leaf of a tensordict, nested keys as tuples."""
+    return ((key if isinstance(key, tuple) else (key,), value)
+            for key, value in td.items(include_nested=True, leaves_only=True))
+
+
+def continue_episodes(saved: dict | None, env, collector) -> bool:
+    """Restore :func:`running_episodes` into a freshly built env and collector. False (nothing
+    restored; the caller resets) when there is nothing saved (checkpoint format 2 and earlier) or
+    the saved episodes are of another number of sub-envs."""
+    carrier = collector._carrier
+    if saved is None or list(saved["batch_size"]) != list(carrier.batch_size):
+        return False
+    # The saved carrier also holds the policy's last outputs (action, loc, ...), which a fresh one
+    # lacks; what a fresh one holds (the env's outputs) it must hold too.
+    if not {key for key, _ in _leaves(carrier)} <= {tuple(key) for key, _ in saved["carrier"]}:
+        return False
+    env.base_env.load_episode_state(saved["env"])
+    for transform, buffers in zip(env.transform, saved["transforms"], strict=True):
+        for name in list(transform._buffers):
+            value = buffers.get(name)
+            setattr(transform, name, None if value is None else value.to(env.device))
+    # Written into the carrier the fresh collector built, so its nested batch sizes stay.
+    for key, value in saved["carrier"]:
+        carrier.set(tuple(key), value.to(carrier.device or value.device))
+    return True

@@ -60,7 +60,7 @@ def episode_metrics(data) -> dict[str, float]:
     """Per-episode metrics of the episodes that ended in a collected batch ``[E, T]``.
 
     Reads the env's root ``("next", "info", ...)`` entries at done steps; nan when no episode
-    ended. (The curriculum window takes its own outcomes: ``curriculum.PeriodOutcomes``.)
+    ended. (The curriculum window counts those begun in the current stage: ``Curriculum.record``.)
     """
     done = data.get(("next", "done")).squeeze(-1)
     info = data.get(("next", "info"))[done]

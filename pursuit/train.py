@@ -36,7 +36,7 @@ from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_
 from pursuit.cli_args import is_pursuit_error, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
-from pursuit.curriculum import Curriculum, PeriodOutcomes
+from pursuit.curriculum import Curriculum
 from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -60,7 +60,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     payload = ckpt.load_checkpoint(resume_path) if resume_path is not None else None
 
     # Env, curriculum, models, loss
-    curriculum = Curriculum.from_config(cfg.train.curriculum)
+    # Burn-in of one episode's time limit before a success promotion (see Curriculum).
+    curriculum = Curriculum.from_config(cfg.train.curriculum, burn_in=cfg.env.max_steps)
     env = make_env(cfg, cfg.train.num_envs, device)
     env.set_seed(cfg.seed)
     policy = make_policy(cfg, env)
@@ -109,10 +110,13 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         auto_register_policy_transforms=False,  # make_env adds the GRU's InitTracker and primer
     )
     if payload is not None:
-        # A checkpoint is an episode boundary: the unbroken run resets its envs right after
-        # saving, so restoring the random state and resetting here continues it exactly.
+        # Building the collector reset the envs; the checkpoint's running episodes and random
+        # state replace that, so the run continues exactly where the unbroken one is.
         ckpt.restore_rng_state(payload["rng"], env_generators(env))
-        collector.reset()
+        if not ckpt.continue_episodes(payload.get("episodes"), env, collector):
+            print(f"pursuit-train: {resume_path} holds no running episodes of {cfg.train.num_envs} "
+                  f"sub-envs; starting fresh ones", file=sys.stderr)
+            collector.reset()
 
     # Recurrent minibatches are whole [rollout_steps] chunks, so the storage holds one per sub-env.
     chunk = cfg.train.rollout_steps if recurrent else 1
@@ -140,9 +144,6 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     run_start = time.perf_counter()
     deadline = run_start + 60.0 * cfg.train.time_limit_min if cfg.train.time_limit_min else None
     iteration_start = time.perf_counter()
-    # The window's feed: uncut episodes only, a checkpoint period's at its end (curriculum.py).
-    window_feed = PeriodOutcomes(cfg.train.checkpoint_every, cfg.train.rollout_steps, cfg.env.max_steps,
-                                 start=iteration)
     for data in collector:
         collect_time = time.perf_counter() - iteration_start
         iteration += 1
@@ -179,9 +180,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
 
         # Curriculum and metrics; the episode/* metrics are over every episode that ended.
         episodes = episode_metrics(data)
-        success, uncut_count = window_feed.add(data, iteration)
-        episodes["episode/uncut_count"] = float(uncut_count)
-        promoted = curriculum.record(success, data.numel())
+        promoted = curriculum.record(data, (iteration - 1) * cfg.train.rollout_steps)
         if promoted:
             set_stage(env, curriculum.stage)
             minutes = (time.perf_counter() - run_start) / 60.0
@@ -216,7 +215,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
             bar.update(data.numel())
         bar.set_postfix(postfix)
 
-        # Checkpoint; a periodic one also restarts every episode (see the resume comment above).
+        # Checkpoint, with the episodes in flight: a resume continues them, so none is cut.
         out_of_time = deadline is not None and time.perf_counter() >= deadline
         last = iteration >= n_iterations or out_of_time
         periodic = cfg.train.checkpoint_every > 0 and iteration % cfg.train.checkpoint_every == 0
@@ -236,6 +235,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                     "scheduler": scheduler.state_dict(),
                     "curriculum": curriculum.state_dict(),
                     "rng": ckpt.rng_state(env_generators(env)),
+                    "episodes": ckpt.running_episodes(env, collector),
                     "metrics": metrics,
                 },
                 checkpoint_dir,
@@ -243,9 +243,6 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                 keep=cfg.train.keep_checkpoints,
                 periodic=periodic,
             )
-            if not last:
-                collector.reset()
-                window_feed.restart(iteration)
         if out_of_time:
             print(f"pursuit-train: time limit of {cfg.train.time_limit_min} min reached at {frames} frames",
                   file=sys.stderr)

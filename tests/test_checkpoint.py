@@ -115,70 +115,68 @@ def test_gate_tau_per_stage_is_spec_table():
     assert taus == {1: None, 2: None, 3: 0.45, 4: 0.60, 5: 0.70}
 
 
+def _batch(ends, steps=8, envs=None):
+    """A batch [E, T] of the entries Curriculum.record reads. ``ends``: per sub-env, a list of
+    (step in the batch 1..T, episode length, success) for the episodes that ended in it."""
+    from tensordict import TensorDict
+
+    envs = envs or len(ends)
+    done = torch.zeros(envs, steps, dtype=torch.bool)
+    length = torch.zeros(envs, steps, dtype=torch.int64)
+    success = torch.zeros(envs, steps, dtype=torch.bool)
+    for e, rows in enumerate(ends):
+        for t, n, s in rows:
+            done[e, t - 1], length[e, t - 1], success[e, t - 1] = True, n, bool(s)
+    return TensorDict({"next": {"done": done.unsqueeze(-1), "info": {
+        "episode_steps": length.unsqueeze(-1), "success": success.unsqueeze(-1)}}}, batch_size=[envs, steps])
+
+
 def test_promotion_needs_a_full_window_of_recent_success():
     cur = Curriculum(1, 3, promote_success=0.75, window=4, stage_frames=0)
-    assert not cur.record(torch.tensor([True, True, True]), 10)  # window not full yet
-    assert cur.record(torch.tensor([False]), 10)  # 3/4 = 0.75 over a full window
+    assert not cur.record(_batch([[(2, 2, 1), (5, 3, 1)], [(4, 4, 1)]]), 0)  # 3 in the window: not full
+    assert cur.record(_batch([[(1, 4, 0)], []]), 8)  # 3/4 = 0.75 over a full window
     assert cur.stage == 2 and cur.frames_in_stage == 0 and len(cur.recent) == 0
-    assert not cur.record(torch.tensor([True, False, False, True, False, True]), 10)  # last 4: 2/4
+    assert cur.stage_start_step == 16 and cur.promotion_reasons == ["success"]
+    # episodes begun in stage 2 (from step 16 on): the last 4 of 1, 0, 0, 1, 0, 1 are 2/4
+    assert not cur.record(_batch([[(2, 2, 1), (4, 2, 0), (6, 2, 0)], [(3, 3, 1), (5, 2, 0), (8, 3, 1)]]), 16)
     assert cur.stage == 2 and cur.success_rate == 0.5
+
+
+def test_the_window_counts_only_episodes_begun_in_the_stage():
+    cur = Curriculum(1, 3, promote_success=0.5, window=2, stage_frames=32)  # 2 batches
+    assert cur.record(_batch([[], []]), 0) is False and cur.record(_batch([[], []]), 8)  # frame budget
+    assert cur.stage_start_step == 16 and cur.promotion_reasons == ["frame budget"]
+    # ending at steps 17 and 20: lengths 5 (begun at 12, in stage 1) and 4 (begun at 16, in stage 2)
+    cur.record(_batch([[(1, 5, 1)], [(4, 4, 0)]]), 16)
+    assert list(cur.recent) == [False]
+
+
+def test_a_success_promotion_waits_for_the_burn_in():
+    """The first episodes to end in a stage are its short ones; until the stage is burn_in steps
+    old a full window of successes does not promote."""
+    cur = Curriculum(1, 3, promote_success=0.5, window=2, burn_in=20)
+    assert not cur.record(_batch([[(3, 3, 1)], [(5, 5, 1)]]), 0)  # full window, stage 8 steps old
+    assert not cur.record(_batch([[], []]), 8)  # 16 steps
+    assert cur.record(_batch([[], []]), 16)  # 24 >= 20: promoted on the window it holds
+    assert cur.promotion_reasons == ["success"]
 
 
 def test_promotion_on_frame_budget_and_never_past_final():
     cur = Curriculum(2, 3, promote_success=0.9, window=100, stage_frames=1000)
-    assert not cur.record(torch.zeros(0, dtype=torch.bool), 999)
-    assert cur.record(torch.zeros(0, dtype=torch.bool), 1)
+    assert not cur.record(_batch([[]], steps=999), 0)
+    assert cur.record(_batch([[]], steps=1), 999)
     assert cur.stage == 3 and cur.promotions == [(1000, 3)]
-    assert not cur.record(torch.ones(500, dtype=torch.bool), 10_000)
+    assert not cur.record(_batch([[(t, t, 1) for t in range(1, 501)]], steps=500), 1000)
     assert cur.stage == 3
 
 
 def test_curriculum_state_round_trip():
     cur = Curriculum(1, 5, window=3, stage_frames=50)
-    cur.record(torch.tensor([True, False]), 60)
-    cur.record(torch.tensor([True]), 5)
+    cur.record(_batch([[(2, 2, 1)], [(1, 1, 0)]], steps=30), 0)
+    cur.record(_batch([[(1, 31, 1)]], steps=5), 30)
     restored = Curriculum(1, 5, window=3, stage_frames=50)
     restored.load_state_dict(cur.state_dict())
     assert restored.state_dict() == cur.state_dict() and restored.stage == 2
-
-
-def _ended(done_rows, length_rows, success_rows):
-    """A batch [E, T] holding the env's root entries uncut_episodes reads."""
-    from tensordict import TensorDict
-
-    done = torch.tensor(done_rows, dtype=torch.bool).unsqueeze(-1)
-    return TensorDict({"next": {"done": done, "info": {
-        "episode_steps": torch.tensor(length_rows).unsqueeze(-1),
-        "success": torch.tensor(success_rows, dtype=torch.bool).unsqueeze(-1)}}}, batch_size=done.shape[:2])
-
-
-def test_uncut_episodes_counts_only_episodes_no_reset_could_cut():
-    from pursuit.curriculum import uncut_episodes
-
-    # 4-step batch, 10 steps since the last reset before it, resets 20 steps apart, max 8 steps:
-    # an episode counts if it started at step <= 12 (12 + 8 <= 20). Row 0 ends at step 11 after 11
-    # steps (start 0: counts); row 1 ends at step 13 after 1 step (start 12: counts) and at step 14
-    # after 1 step (start 13: cut-prone, not counted); row 2 ends at step 12 after 2 steps (start
-    # 10: counts); row 3 never ends.
-    data = _ended([[1, 0, 0, 0], [0, 0, 1, 1], [0, 1, 0, 0], [0, 0, 0, 0]],
-                  [[11, 0, 0, 0], [0, 0, 1, 1], [0, 2, 0, 0], [0, 0, 0, 0]],
-                  [[1, 0, 0, 0], [0, 0, 0, 1], [0, 1, 0, 0], [0, 0, 0, 0]])
-    mask = uncut_episodes(data, steps_before=10, steps_between_resets=20, max_steps=8)
-    assert mask.tolist() == [[True, False, False, False], [False, False, True, False],
-                             [False, True, False, False], [False] * 4]
-    # Without periodic resets every ended episode counts; with resets closer than max_steps, too.
-    done = data["next", "done"].squeeze(-1)
-    assert torch.equal(uncut_episodes(data, 10, float("inf"), 8), done)
-    assert torch.equal(uncut_episodes(data, 10, 6, 8), done)
-
-
-def test_a_periods_outcomes_enter_the_window_in_sub_env_order():
-    from pursuit.curriculum import in_sub_env_order
-
-    # batch 1: env 2 ended (success), env 0 ended (fail); batch 2: env 0 (success), env 1 (fail)
-    outcomes = [(torch.tensor([False, True]), torch.tensor([0, 2])),
-                (torch.tensor([True, False]), torch.tensor([0, 1]))]
-    assert in_sub_env_order(outcomes).tolist() == [False, True, False, True]
 
 
 def _flip_inside_a_tensor(path: Path) -> None:
@@ -229,3 +227,56 @@ def test_orphan_temp_files_of_dead_writers_are_cleaned_and_live_ones_kept(tmp_pa
     live.write_bytes(b"busy")
     ck.save_checkpoint(payload(1.0), tmp_path, 1, periodic=False)
     assert not orphan.exists() and live.exists()
+
+
+# ----- running episodes ---------------------------------------------------------------------
+
+
+def test_running_episodes_restore_the_game_the_transforms_and_the_carrier(tmp_path):
+    """Saved after a batch and restored into a freshly built env and collector (which reset their
+    episodes), every piece equals the original's: the game state, the gate's step counters and
+    the carrier (a GRU's hidden state included)."""
+    from hydra import compose, initialize_config_dir
+    from torchrl.collectors import Collector
+
+    from pursuit.builders import make_env, make_policy
+    from pursuit.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        overrides = ["+experiment=tiny", "model=gru", "model.gru_hidden=8", "env.stage=3"]  # stage 3: gated
+        cfg = compose("config", overrides=overrides)
+
+    def build(seed):
+        env = make_env(cfg, 4)
+        env.set_seed(seed)
+        policy = make_policy(cfg, env)
+        return env, Collector(env, policy, frames_per_batch=4 * 12, total_frames=-1,
+                              auto_register_policy_transforms=False)
+
+    env, collector = build(0)
+    next(iter(collector))
+    last = ck.save_checkpoint({"episodes": ck.running_episodes(env, collector)}, tmp_path, 1, periodic=False)
+    saved = ck.load_checkpoint(last)["episodes"]  # through a file: weights_only and the digest
+    fresh_env, fresh_collector = build(1)
+    gate = lambda e: next(t for t in e.transform if type(t).__name__ == "VisibilityGate")  # noqa: E731
+    assert not torch.equal(gate(fresh_env).steps, gate(env).steps)  # the fresh one starts at 0
+    assert ck.continue_episodes(saved, fresh_env, fresh_collector)
+    assert torch.equal(gate(fresh_env).steps, gate(env).steps)
+    a, b = env.base_env.episode_state(), fresh_env.base_env.episode_state()
+    assert all(torch.equal(a["game"][k], b["game"][k]) for k in a["game"])
+    assert torch.equal(a["last_obs"], b["last_obs"])
+    assert (fresh_collector._carrier == collector._carrier).all()
+    collector.shutdown()
+    fresh_collector.shutdown()
+
+
+def test_running_episodes_of_another_size_are_not_restored():
+    saved = {"batch_size": [8], "carrier": [], "env": {}, "transforms": []}
+
+    class Carrier:
+        batch_size = torch.Size([4])
+
+    class Holder:
+        _carrier = Carrier()
+
+    assert not ck.continue_episodes(saved, None, Holder()) and not ck.continue_episodes(None, None, Holder())

@@ -133,12 +133,18 @@ def test_mismatched_checkpoint_is_one_line(monkeypatch, capsys, sweep, tmp_path)
     assert "obs_dim is 83 there but 50 here" in err[0] and "baseline=full_obs" in err[0]
 
 
-def test_resumed_run_equals_unbroken_run(tmp_path):
-    cfg = make_cfg("train.total_frames=512", "train.checkpoint_every=2", "train.lr_schedule=linear")
-    train(cfg, tmp_path / "unbroken")
+# A GRU's hidden state lives in the collector's carrier, a gated stage's step counters in the
+# VisibilityGate: the second case needs both restored.
+@pytest.mark.parametrize("extra", [(), ("model=gru", "model.gru_hidden=16", "train.minibatch_size=32",
+                                        "train.curriculum.start_stage=3", "train.curriculum.final_stage=5")],
+                         ids=["mlp", "gru-gated"])
+def test_resumed_run_equals_unbroken_run(tmp_path, extra):
+    """Killed after a checkpoint and resumed from it, a run ends bit for bit where the unbroken one
+    does, although neither resets its episodes at the checkpoint (the running ones continue)."""
+    base = ["train.total_frames=512", "train.checkpoint_every=2", "train.lr_schedule=linear", *extra]
+    train(make_cfg(*base), tmp_path / "unbroken")
     killed_after_2 = tmp_path / "unbroken" / "checkpoints" / "iter_0000002.pt"
-    resumed_cfg = make_cfg("train.total_frames=512", "train.checkpoint_every=2", "train.lr_schedule=linear",
-                           f"train.resume={killed_after_2}")
+    resumed_cfg = make_cfg(*base, f"train.resume={killed_after_2}")
     train(resumed_cfg, tmp_path / "resumed")
     a = load_checkpoint(tmp_path / "unbroken" / "checkpoints" / "last.pt")
     b = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
@@ -211,17 +217,15 @@ def test_value_normalisers_train_and_update_their_statistics(tmp_path, norm, sta
     assert float(payload["loss"][stat]) > 0  # the normaliser saw the value targets
 
 
-def test_curriculum_window_gets_a_periods_uncut_episodes_at_its_end(tmp_path):
-    """Periods of 4 x 8 = 32 steps, 10-step episodes: a sub-env's episodes that start by step 22
-    end within the period, at least 3 per sub-env, so the window gains at least 24 outcomes at
-    iteration 4, and none in the middle of the next period (iterations 5-6: each sub-env's first
-    episode has ended by then), where they would be the short ones first."""
-    cfg = make_cfg("env.max_steps=10", "train.rollout_steps=8", "train.checkpoint_every=4",
-                   "train.total_frames=384", "train.keep_checkpoints=5", "train.curriculum.window=1000",
-                   "train.curriculum.final_stage=1")
-    train(cfg, tmp_path)
-    at_4 = load_checkpoint(tmp_path / "checkpoints" / "iter_0000004.pt")["curriculum"]["recent"]
-    at_6 = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
-    assert at_6["iteration"] == 6
-    assert len(at_4) >= 24
-    assert at_6["curriculum"]["recent"] == at_4
+def test_a_checkpoint_cuts_no_episode(tmp_path):
+    """A checkpoint after every 8-step iteration: the episodes in flight at the last one are older
+    than 8 steps (they ran through the earlier checkpoints), and resuming continues them."""
+    base = ["train.rollout_steps=8", "train.checkpoint_every=1", "env.max_steps=60"]
+    train(make_cfg(*base, "train.total_frames=640"), tmp_path / "a")
+    last = load_checkpoint(tmp_path / "a" / "checkpoints" / "last.pt")
+    assert last["iteration"] == 10 and int(last["episodes"]["env"]["game"]["step"].max()) > 8
+    train(make_cfg(*base, "train.total_frames=704", f"train.resume={tmp_path / 'a'}"), tmp_path / "b")
+    resumed = load_checkpoint(tmp_path / "b" / "checkpoints" / "last.pt")
+    before, after = last["episodes"]["env"]["game"]["step"], resumed["episodes"]["env"]["game"]["step"]
+    running = after > 8  # sub-envs whose episode did not end in the resumed iteration
+    assert running.any() and torch.equal(after[running], before[running] + 8)

@@ -11,6 +11,11 @@
 #   speed and learning shapes the local control around it, the paper's planner/policy split):
 #   on this game the guidance alone scores 0.86 success at Stage 1 (docs/results.md), while
 #   policies trained from scratch sat at 0.2-0.4 training success after 50 minutes;
+# - model.init_std 0.1, by a rule set before any run with it: the largest initial std (of 1.0,
+#   0.3, 0.2, 0.1 before the tanh) at which the untrained residual actor's *sampled* actions keep
+#   two thirds of the guidance's greedy Stage-1 success (0.86). Sampled, 128 Stage-1 episodes:
+#   1.0 -> 0.00 success (every episode a collision), 0.3 -> 0.29, 0.2 -> 0.41, 0.1 -> 0.63; at 1.0
+#   training starts from a policy that never succeeds (docs/results.md);
 # - 70 minutes in all.
 # The train log prints each promotion with its frame count, minutes and cause.
 defaults:
@@ -29,3 +34,4 @@ train:
     stage_frames: 1500000
 model:
   guidance_prior: true
+  init_std: 0.1

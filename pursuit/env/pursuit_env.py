@@ -16,6 +16,7 @@ from pursuit.env.game import Game
 from pursuit.env.keys import ACTION, OBS, REWARD, STATE
 from pursuit.env.layout import OBS_DIM, STATE_DIM
 from pursuit.env.reward import TERMS
+from pursuit.env.state import GameState
 from pursuit.env.tables import MapTables
 
 AGENT_FLAGS = (
@@ -128,6 +129,22 @@ class PursuitEnv(EnvBase):
         if stage not in STAGES:
             raise EnvConfigError(f"stage must be one of {sorted(STAGES)}, got {stage}")
         self.game.set_stage(stage)
+
+    def episode_state(self) -> dict[str, torch.Tensor]:
+        """The running episodes as plain tensors (a checkpoint stores them, so a resume continues
+        them): the game state and the last observations a partial reset keeps. The last step's
+        events are left out; only ``render_state`` reads them."""
+        self._require_state()
+        return {"game": self._state.to_dict(), "last_obs": self._last_obs,
+                "last_critic_state": self._last_critic_state}
+
+    def load_episode_state(self, saved: dict) -> None:
+        """Continue the episodes of :meth:`episode_state` (same map, same number of sub-envs)."""
+        game = {k: v.to(self.device) for k, v in saved["game"].items()}
+        self._state = GameState(**game, batch_size=[self.num_envs], device=self.device)
+        self._last_obs = saved["last_obs"].to(self.device)
+        self._last_critic_state = saved["last_critic_state"].to(self.device)
+        self._events = None
 
     def explored_ratio(self) -> torch.Tensor:
         """Explored-space ratio [E] of the current episodes."""
