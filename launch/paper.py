@@ -26,11 +26,11 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-CONF_DIR = REPO / "conf"
+from pursuit.config import CONF_DIR  # the package's one definition
+from pursuit.eval_config import SUITES  # SPEC §9, in report order
+
 LEARNED = ("ours_lite", "full_obs", "euclidean", "local_no_gate", "ctde_mappo")  # SPEC §8, trained
 SCRIPTED = ("apf_pn",)  # SPEC §8, evaluated only
-SUITES = ("main", "speed", "yaw", "noise", "delay", "zeroshot")  # SPEC §9
 LAUNCHERS = ("basic", "joblib", "submitit_local", "submitit_slurm")
 DEFAULT_ROOT = "runs/paper"
 DEFAULT_SEEDS = 3

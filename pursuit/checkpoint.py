@@ -50,9 +50,19 @@ def save_checkpoint(payload: dict, directory: str | Path, iteration: int, keep: 
     atomic_torch_save(payload, directory / LAST)
     if periodic and keep > 0:
         atomic_torch_save(payload, directory / f"iter_{iteration:07d}.pt")
-        for old in sorted(directory.glob("iter_*.pt"))[:-keep]:
+        # Only files up to this iteration count: a dir that holds a longer, earlier run's files
+        # (a reused hydra.run.dir) must not make this run delete the file it just wrote.
+        ours = [p for p in sorted(directory.glob("iter_*.pt")) if _iteration_of(p) <= iteration]
+        for old in ours[:-keep]:
             old.unlink()
     return directory / LAST
+
+
+def _iteration_of(path: Path) -> float:
+    try:
+        return int(path.stem.removeprefix("iter_"))
+    except ValueError:
+        return float("inf")  # not a name save_checkpoint writes: never pruned by it
 
 
 def payload_digest(payload: dict) -> str:

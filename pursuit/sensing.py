@@ -17,31 +17,25 @@ import torch
 
 from pursuit.cache import atomic_torch_save, load_table
 from pursuit.cache import cache_dir as resolve_cache_dir
+from pursuit.sensing_lidar import (
+    CENTRE_BIT,
+    NEIGHBOUR_WEIGHTS,
+    NUM_RAYS,
+    UNIT_RAYS,
+    far_lidar_table,
+    neighbour_words,
+)
 from pursuit.sensing_los import los_offsets, los_table
 from pursuit.world import NEIGHBOUR_OFFSETS, VoxelMap
 
 TABLE_VERSION = 2
-NUM_RAYS = 26
 # The fields of a cached sensing table (`Sensing._cache_problem` checks a loaded file against them).
 SENSING_FIELDS = frozenset({"far_code", "far_axis", "far_plane", "near_word", "los", "los_lut"})
 LIDAR_BLOCK = 4096  # sensors per block of the LiDAR computation (see Sensing.lidar)
-_UNIT_RAYS = NEIGHBOUR_OFFSETS.double() / NEIGHBOUR_OFFSETS.double().norm(dim=-1, keepdim=True)
-# Bit b of a voxel's neighbourhood word is the occupancy of neighbour (b//9-1, b//3%3-1, b%3-1).
-_CENTRE_BIT = 13
-_NEIGHBOUR_WEIGHTS = (9, 3, 1)
 
 
 class SensingError(ValueError):
     """Sensing parameters or inputs that cannot be used; the message names the fix."""
-
-
-def ray_directions(yaw: torch.Tensor) -> torch.Tensor:
-    """World-frame unit directions [..., 26, 3] of the LiDAR rays at yaw [...]: ray r is
-    NEIGHBOUR_OFFSETS[r] / |NEIGHBOUR_OFFSETS[r]| rotated by yaw about +z."""
-    unit = _UNIT_RAYS.to(device=yaw.device, dtype=yaw.dtype if yaw.is_floating_point() else torch.float32)
-    c, s = torch.cos(yaw)[..., None], torch.sin(yaw)[..., None]
-    ux, uy, uz = unit.unbind(-1)
-    return torch.stack([c * ux - s * uy, s * ux + c * uy, uz.expand_as(c * ux)], -1)
 
 
 def _quarter_turn_permutations() -> torch.Tensor:
@@ -57,83 +51,6 @@ def _quarter_turn_permutations() -> torch.Tensor:
             row.append(offsets.index([x, y, z]))
         perms.append(row)
     return torch.tensor(perms, dtype=torch.long)
-
-
-def _traverse(start: torch.Tensor, direction: torch.Tensor, length: float, voxel: float) -> tuple:
-    """Voxels entered by rays from `start` [N, 3] (fractions of voxel 0) along `direction` [N, 3]
-    (3-D DDA in float64; a tie steps every tied axis at once, i.e. the ray is in the voxel it
-    occupies just after a crossing). Returns offsets [N, S, 3], entry distances and axes [N, S]."""
-    steps = math.ceil(length * math.sqrt(3) / voxel) + 3
-    d = direction.double()
-    sign = torch.sign(d).long()
-    ad = d.abs().clamp(min=1e-300)
-    t_next = torch.where(d != 0, torch.where(d > 0, 1 - start, start) * voxel / ad, math.inf)
-    t_step = torch.where(d != 0, voxel / ad, math.inf)
-    cell = torch.zeros_like(sign)
-    cells, times, axes = [], [], []
-    for _ in range(steps):
-        t, axis = t_next.min(-1)
-        crossing = t_next <= t[:, None]
-        cell = cell + sign * crossing.long()
-        t_next = torch.where(crossing, t_next + t_step, t_next)
-        cells.append(cell)
-        times.append(t)
-        axes.append(axis)
-    return torch.stack(cells, 1), torch.stack(times, 1), torch.stack(axes, 1)
-
-
-def _neighbour_words(occ: torch.Tensor) -> torch.Tensor:
-    """int32 [V]: the 27-bit occupancy of each voxel's 3x3x3 block; outside the world is occupied."""
-    nx, ny, nz = occ.shape
-    pad = torch.ones(nx + 2, ny + 2, nz + 2, dtype=torch.int32)
-    pad[1:-1, 1:-1, 1:-1] = occ.to(torch.int32)
-    words = torch.zeros(occ.shape, dtype=torch.int32)
-    for bit in range(27):
-        i, j, k = bit // 9, bit // 3 % 3, bit % 3
-        words |= pad[i : i + nx, j : j + ny, k : k + nz] << bit
-    return words.reshape(-1)
-
-
-def _far_lidar_table(occ: torch.Tensor, voxel: float, length: float, yaw_bins: int, subcells: int) -> dict:
-    """Code [V * subcells**3 * yaw_bins, 26] of the face plane first hit beyond the 3x3x3 block by
-    the ray from the centre of each sub-cell of each voxel at yaw bin k: 0 = no hit
-    within `length`, else 1 + axis * span + (plane - voxel corner) / voxel + reach. The world is
-    extended by replicating its border layer, so a wall or column that meets the border keeps its
-    face plane beyond it (the real border is intersected exactly at query time)."""
-    nx, ny, nz = occ.shape
-    frac = (torch.arange(subcells, dtype=torch.float64) + 0.5) / subcells
-    starts = torch.stack(torch.meshgrid(frac, frac, frac, indexing="ij"), -1).reshape(-1, 1, 3)
-    # Bin k covers yaw [k, k + 1) * (pi/2) / yaw_bins and is built at its middle, never on a lattice
-    # diagonal, where the centre ray would meet voxel edges exactly and the entry face be a tie.
-    yaw = (torch.arange(yaw_bins, dtype=torch.float64) + 0.5) * (0.5 * math.pi / yaw_bins)
-    dirs = ray_directions(yaw).reshape(1, -1, 3).expand(len(starts), -1, -1).reshape(-1, 3)
-    starts = starts.expand(-1, yaw_bins * NUM_RAYS, -1).reshape(-1, 3)
-    cells, times, axes = _traverse(starts, dirs, length, voxel)
-    reach = int(cells.abs().max()) + 1
-    span = 2 * reach + 1
-    sign_neg = (dirs < 0).long()[:, None, :].expand_as(cells)
-    plane = (cells + sign_neg).gather(-1, axes[..., None])[..., 0]  # entered face, relative to corner
-    codes = (1 + axes * span + plane + reach).tolist()
-    keep = (times <= length) & (cells.abs().amax(-1) > 1)
-    dtype = torch.uint8 if 3 * span + 1 <= 255 else torch.int16
-    m = reach
-    grid = torch.nn.functional.pad(occ.float()[None, None], (m,) * 6, mode="replicate")[0, 0] > 0.5
-    table = torch.zeros(nx, ny, nz, dirs.shape[0], dtype=dtype)
-    for ray in range(dirs.shape[0]):
-        code = torch.zeros(nx, ny, nz, dtype=dtype)
-        for j in reversed(keep[ray].nonzero()[:, 0].tolist()):  # nearest entry written last
-            ox, oy, oz = (cells[ray, j] + m).tolist()
-            code = torch.where(grid[ox : ox + nx, oy : oy + ny, oz : oz + nz], codes[ray][j], code)
-        table[..., ray] = code
-    lut_axis = torch.zeros(3 * span + 1, dtype=torch.long)
-    lut_plane = torch.zeros(3 * span + 1, dtype=torch.float32)
-    lut_axis[1:] = torch.arange(3).repeat_interleave(span)
-    lut_plane[1:] = (torch.arange(span).repeat(3) - reach).float() * voxel
-    return {
-        "far_code": table.reshape(-1, NUM_RAYS).contiguous(),
-        "far_axis": lut_axis,
-        "far_plane": lut_plane,
-    }
 
 
 class Sensing:
@@ -227,13 +144,13 @@ class Sensing:
         lut[((offsets[:, 0] + r) * side + offsets[:, 1] + r) * side + offsets[:, 2] + r] = torch.arange(
             len(offsets)
         )
-        tables = _far_lidar_table(occ, self.voxel_size, self.far_length, self.yaw_bins, self.subcells)
-        tables.update(near_word=_neighbour_words(occ), los=los_table(occ, offsets), los_lut=lut)
+        tables = far_lidar_table(occ, self.voxel_size, self.far_length, self.yaw_bins, self.subcells)
+        tables.update(near_word=neighbour_words(occ), los=los_table(occ, offsets), los_lut=lut)
         return tables
 
     def _constants(self) -> dict[str, torch.Tensor]:
         shape = torch.tensor(self.map.shape)
-        ux, uy, uz = _UNIT_RAYS.float().unbind(-1)
+        ux, uy, uz = UNIT_RAYS.float().unbind(-1)
         zero = torch.zeros_like(ux)
         # d[axis] = [cos, sin, 1] @ ray_basis[axis]: all rays rotated by yaw in one matmul.
         ray_basis = torch.stack(
@@ -244,7 +161,7 @@ class Sensing:
             "extent": shape.float() * self.voxel_size,
             "perm": _quarter_turn_permutations(),
             "ray_basis_t": ray_basis.transpose(1, 2).contiguous(),
-            "int_weights": torch.tensor(_NEIGHBOUR_WEIGHTS, dtype=torch.int32)[:, None, None],
+            "int_weights": torch.tensor(NEIGHBOUR_WEIGHTS, dtype=torch.int32)[:, None, None],
         }
 
     def to(self, device: str | torch.device) -> Sensing:
@@ -347,7 +264,7 @@ class Sensing:
         torch.add(swx, swy * (ty <= tx), out=bx).add_(swz * (tz <= tx))
         torch.add(swy, swx * (tx <= ty), out=by).add_(swz * (tz <= ty))
         torch.add(swz, swx * (tx <= tz), out=bz).add_(swy * (ty <= tz))
-        bits.add_(_CENTRE_BIT)
+        bits.add_(CENTRE_BIT)
         occupied = torch.bitwise_right_shift(word, bits).bitwise_and_(1)
         # t / 0 = inf for a free neighbour (t > 0). A hit at or past t_exit is no hit.
         t_near = t.div_(occupied).amin(0)
@@ -379,7 +296,7 @@ class Sensing:
         )
         t_far = torch.minimum(torch.maximum(t_far, t_exit), border)
         ranges = torch.minimum(t_near, t_far).clamp_(max=self.lidar_range)
-        free = inside & ((word >> _CENTRE_BIT) & 1 == 0)
+        free = inside & ((word >> CENTRE_BIT) & 1 == 0)
         return ranges.mul_(free).div_(self.lidar_range).T
 
     def line_of_sight(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -24,6 +24,15 @@ def test_round_trip_and_pruning(tmp_path):
     assert torch.equal(loaded["weights"], torch.full((3,), 5.0)) and loaded["format"] == ck.FORMAT_VERSION
 
 
+def test_pruning_leaves_a_reused_dirs_later_files_and_keeps_the_new_one(tmp_path):
+    """A run dir reused after a longer run: its iter_0000700.pt must not get the new run's
+    iter_0000100.pt deleted as the oldest file."""
+    ck.save_checkpoint(payload(7), tmp_path, 700, keep=1)
+    for it in (100, 200):
+        ck.save_checkpoint(payload(it), tmp_path, it, keep=1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["iter_0000200.pt", "iter_0000700.pt", "last.pt"]
+
+
 def test_crash_during_write_keeps_previous_checkpoint(tmp_path, monkeypatch):
     ck.save_checkpoint(payload(1.0), tmp_path, 1, periodic=False)
     real_save = torch.save

@@ -11,47 +11,20 @@ import contextlib
 import math
 
 import torch
-import torch.nn.functional as F
 
-from pursuit import cache as table_cache
 from pursuit.env import dynamics as dyn
 from pursuit.env import frontier
 from pursuit.env.config import GATE_TIMEOUT_STEPS, EnvConfig, EnvConfigError
 from pursuit.env.observation import ObsScales, build_observation, build_state, tracking_mode
 from pursuit.env.phase_timer import PhaseTimer
 from pursuit.env.reward import CONTRIB_RANGE, capture_quality, largest_angular_gap, pursuit_reward
+from pursuit.env.spawn_tables import start_tables, team_formation
 from pursuit.env.state import GameState
 from pursuit.env.tables import MapTables
 
 NEVER_SEEN = 1 << 30  # since_seen of a pursuer that has no sighting yet
 SPAWN_TRIES = 32  # evader spawn candidates drawn per sub-env (batched rejection sampling)
 _NULL = contextlib.nullcontext()
-
-
-def team_formation(tables: MapTables, spacing: float, n: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(anchor voxels [A, 3], pursuer offsets [n, 3] in metres) of the team's start (project choice).
-
-    The pursuers start at the centres of four clear voxels (free, with 26 free neighbours) on the
-    corners of a square ``spacing`` metres wide, level, around an anchor voxel; every anchor whose
-    four corners are clear is a start. Starting apart matters because the 50-D profile cannot see
-    teammates, and exploration noise alone brings blind pursuers 2 m apart. Maps with no such
-    square (tiny ones) fall back to an 8 m square around one clear voxel's centre, reaching into
-    its free neighbours (3.6 m inside the voxel when the map has no clear voxel at all).
-    """
-    k = int(round(spacing / (2.0 * tables.voxel_size)))
-    corners = torch.tensor([[1, 1, 0], [1, -1, 0], [-1, 1, 0], [-1, -1, 0]], device=tables.device)[:n]
-    if tables.spawn_clear and k >= 1:
-        clear = torch.zeros(tables.shape, dtype=torch.bool, device=tables.device)
-        clear[tuple(tables.spawn_voxels.T)] = True
-        padded = F.pad(clear[None, None].float(), (k, k, k, k, k, k))[0, 0] > 0
-        X, Y, Z = tables.shape
-        ok = torch.ones_like(clear)
-        for dx, dy, dz in (corners * k).tolist():
-            ok &= padded[k + dx : k + dx + X, k + dy : k + dy + Y, k + dz : k + dz + Z]
-        if ok.any():
-            return ok.nonzero(), (corners * k).to(torch.float32) * tables.voxel_size
-    a = (2.0 / 3.0 if tables.spawn_clear else 0.3) * tables.voxel_size
-    return tables.spawn_voxels, corners.to(torch.float32) * a
 
 
 class Game:
@@ -75,7 +48,7 @@ class Game:
         # its guidance ignores sightings (SPEC §7), as the gate transform zeroes the target blocks.
         self.training_gate = False
         self.gate_timeout_steps = GATE_TIMEOUT_STEPS
-        self._starts = self._start_tables()
+        self._starts = start_tables(tables, cfg, self.anchors, self.spawn_offsets, self._min_angle)
         # Flat lookup of the clear spawn voxels, for the capped evader spawn.
         self._spawn_grid = torch.zeros(math.prod(tables.shape), dtype=torch.bool, device=self.device)
         self._spawn_grid[tables.flat_voxel(tables.voxel_centre(tables.spawn_voxels))[0]] = True
@@ -166,45 +139,6 @@ class Game:
         where none is."""
         pick = torch.where(ok.any(-1), ok.to(torch.int8).argmax(-1), gap.argmax(-1))
         return tries.gather(-2, pick.view(-1, 1, 1).expand(-1, 1, 3)).squeeze(-2)
-
-    def _start_tables(self):
-        """(explored words [S, W], ratios [S], frontier goals [S, N]) of an episode starting at each
-        spawn candidate. They depend only on the start voxel (the team's formation is fixed), so
-        they are computed once per map and settings, cached on disk like the other per-map tables,
-        and a reset just looks them up."""
-        t, n = self.tables, self.n
-        key = (
-            f"v3_a{float(self.spawn_offsets.abs().max()):g}_ang{self.cfg.frontier_min_angle_deg:g}"
-            f"_r{self.cfg.visibility_range:g}_c{self.cfg.explore_cell_voxels}_g{self.cfg.frontier_cell_voxels}"
-        )
-        path = table_cache.cache_dir(t.cache_override) / f"env_starts_{t.map_hash}_{key}.pt"
-        num = len(self.anchors)
-
-        def problem(obj) -> str | None:
-            if not isinstance(obj, tuple | list) or len(obj) != 3:
-                return "not a (words, ratios, goals) triple"
-            expected = ((torch.int64, (num, t.num_words)), (torch.float32, (num,)), (torch.int64, (num, n)))
-            for part, (dtype, shape) in zip(obj, expected):
-                why = table_cache.tensor_problem(part, dtype, shape)
-                if why is not None:
-                    return why
-            return None
-
-        cached = table_cache.load_table(path, problem, "spawn-table")  # corrupt or stale: rebuilt
-        if cached is not None:
-            return tuple(x.to(self.device) for x in cached)
-        words, ratios, goals = [], [], []
-        for chunk in torch.split(self.anchors, 2048):  # chunked only to bound memory
-            pos = t.voxel_centre(chunk).unsqueeze(-2) + self.spawn_offsets
-            alive = torch.ones(len(chunk), n, dtype=torch.bool, device=self.device)
-            zero = torch.zeros(len(chunk), t.num_words, dtype=torch.long, device=self.device)
-            explored = frontier.mark_explored(t, zero, pos, alive)
-            words.append(explored)
-            ratios.append(t.explored_ratio(explored))
-            goals.append(frontier.assign_goals(t, pos, alive, explored, min_angle=self._min_angle))
-        out = torch.cat(words), torch.cat(ratios), torch.cat(goals)
-        table_cache.atomic_torch_save(tuple(x.cpu() for x in out), path)
-        return out
 
     @property
     def _min_angle(self) -> float:
