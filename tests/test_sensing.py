@@ -8,7 +8,8 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pursuit.sensing import Sensing, SensingError, ray_directions
+from pursuit.sensing import Sensing, SensingError
+from pursuit.sensing_lidar import ray_directions
 from pursuit.world import NEIGHBOUR_OFFSETS, VoxelMap
 
 VS = 6.0
