@@ -17,7 +17,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModu
 from torch import nn
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
-from torchrl.modules import GRUModule, MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.modules import MLP, GRUModule, MultiAgentMLP, ProbabilisticActor, TanhNormal
 
 from pursuit.env.keys import ACTION, FEATURES, HIDDEN, LOC, OBS, SCALE, STATE, VALUE  # noqa: F401 (re-exported)
 
@@ -64,21 +64,6 @@ class AgentsGRU(TensorDictModuleBase):
         tensordict.set(FEATURES, features)
         tensordict.set(("next", *HIDDEN), next_hidden)
         return tensordict
-
-
-class AgentStateInput(nn.Module):
-    """``state [..., S]`` → ``[..., n_agents, S + n_agents]``: the global state with each agent's
-    one-hot index, the per-agent input of the centralised critic."""
-
-    def __init__(self, n_agents: int):
-        super().__init__()
-        self.n_agents = n_agents
-        self.register_buffer("eye", torch.eye(n_agents), persistent=False)
-
-    def forward(self, state: torch.Tensor) -> torch.Tensor:
-        shape = (*state.shape[:-1], self.n_agents)
-        per_agent = state.unsqueeze(-2).expand(*shape, state.shape[-1])
-        return torch.cat([per_agent, self.eye.expand(*shape, -1)], -1)
 
 
 class GuidancePrior(nn.Module):
@@ -156,16 +141,23 @@ def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu"
 
 def make_critic(model_cfg, critic: str, obs_dim: int, state_dim: int, n_agents: int,
                 device="cpu") -> TensorDictModule:
-    """Per-agent values at ``("agents", "state_value")`` [..., n_agents, 1]."""
+    """Per-agent values at ``("agents", "state_value")`` [..., n_agents, 1].
+
+    ``decentralised`` (IPPO): one shared network on each agent's own observation. ``centralised``
+    (MAPPO): one network reads the global state once per frame and outputs one value per agent
+    (the per-agent CGCA rewards need per-agent values). The earlier form, the state plus each
+    agent's one-hot index run once per agent, put four rows per frame through the critic for the
+    same values; it is gone (issue 16)."""
     activation = ACTIVATIONS[model_cfg.activation]
     if critic == "centralised":
-        inputs, in_key, prefix = state_dim + n_agents, STATE, [AgentStateInput(n_agents)]
-    else:
-        inputs, in_key, prefix = obs_dim, OBS, []
-    mlp = MultiAgentMLP(n_agent_inputs=inputs, n_agent_outputs=1, n_agents=n_agents, centralized=False,
+        mlp = MLP(in_features=state_dim, out_features=n_agents, num_cells=list(model_cfg.critic_cells),
+                  activation_class=activation, device=device)
+        return TensorDictModule(nn.Sequential(mlp, nn.Unflatten(-1, (n_agents, 1))), in_keys=[STATE],
+                                out_keys=[VALUE])
+    mlp = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=n_agents, centralized=False,
                         share_params=True, num_cells=list(model_cfg.critic_cells),
                         activation_class=activation, device=device)
-    return TensorDictModule(nn.Sequential(*prefix, mlp), in_keys=[in_key], out_keys=[VALUE])
+    return TensorDictModule(mlp, in_keys=[OBS], out_keys=[VALUE])
 
 
 def make_recurrent_primer(model_cfg, n_agents: int) -> TensorDictPrimer | None:

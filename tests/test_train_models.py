@@ -58,7 +58,7 @@ def test_critics_per_agent_values():
     td2["agents", "observation"] = torch.randn_like(td2["agents", "observation"])
     torch.testing.assert_close(central(td2)["agents", "state_value"], v_central)
     assert not torch.allclose(local(td2)["agents", "state_value"], v_local)
-    # the agent index lets agents with one shared state have different values
+    # one output per agent: agents that share one state still get values of their own
     assert v_central.std(dim=1).min() > 0
 
 
