@@ -241,3 +241,12 @@ def continue_episodes(saved: dict | None, env, collector) -> bool:
     for key, value in saved["carrier"]:
         carrier.set(tuple(key), value.to(carrier.device or value.device))
     return True
+
+
+def release_copy(src: str | Path, dst_dir: str | Path) -> Path:
+    """Copy a checkpoint to ``dst_dir/last.pt`` without its running episodes (``episodes``, ~1 MB
+    at 256 sub-envs, only a resume reads them), re-digested: what `models/` ships. A resume from
+    the copy starts fresh episodes."""
+    payload = load_checkpoint(src)
+    payload.pop("episodes", None)
+    return save_checkpoint(payload, dst_dir, int(payload.get("iteration", 0)), periodic=False)

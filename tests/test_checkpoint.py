@@ -289,3 +289,10 @@ def test_running_episodes_of_another_size_are_not_restored():
         _carrier = Carrier()
 
     assert not ck.continue_episodes(saved, None, Holder()) and not ck.continue_episodes(None, None, Holder())
+
+
+def test_a_release_copy_drops_the_running_episodes_and_verifies(tmp_path):
+    big = {"weights": torch.randn(8), "iteration": 4, "episodes": {"carrier": [[["x"], torch.zeros(1000)]]}}
+    src = ck.save_checkpoint(big, tmp_path / "run", 4, periodic=False)
+    copy = ck.load_checkpoint(ck.release_copy(src, tmp_path / "ship"))
+    assert "episodes" not in copy and torch.equal(copy["weights"], big["weights"]) and copy["iteration"] == 4
