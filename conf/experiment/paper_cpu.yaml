@@ -16,6 +16,11 @@
 #   two thirds of the guidance's greedy Stage-1 success (0.86). Sampled, 128 Stage-1 episodes:
 #   1.0 -> 0.00 success (every episode a collision), 0.3 -> 0.29, 0.2 -> 0.41, 0.1 -> 0.63; at 1.0
 #   training starts from a policy that never succeeds (docs/results.md);
+# - algorithm.entropy_coeff 0: with the default 0.01 the entropy bonus, not the return, moved the
+#   policy's std (the training entropy rose from -6.3 to -0.8 in the first 1.5 M frames of both
+#   first runs with init_std 0.1), and training success fell with it from 0.6-0.8 to ~0.4 at
+#   Stage 1, collisions from 0.2-0.4 to ~0.6 (docs/results.md); the residual prior and the initial
+#   std are the exploration, so the bonus is off, for every baseline alike;
 # - 70 minutes in all.
 # The train log prints each promotion with its frame count, minutes and cause.
 defaults:
@@ -35,3 +40,5 @@ train:
 model:
   guidance_prior: true
   init_std: 0.1
+algorithm:
+  entropy_coeff: 0.0
