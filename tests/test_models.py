@@ -7,9 +7,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 
-from pursuit.checkpoint import load_checkpoint
-from pursuit.env.layout import PROFILES
+from pursuit.checkpoint import READABLE_FORMATS, load_checkpoint
+from pursuit.config import CONF_DIR, observation_blocks
+from pursuit.env.layout import BLOCKS
 from pursuit.eval_config import Setting
 from pursuit.evaluate import make_eval_env, run_episodes, setting_env_config
 from pursuit.policies import checkpoint_source
@@ -23,11 +25,16 @@ def test_the_repository_ships_an_ours_lite_checkpoint():
 
 @pytest.mark.parametrize("path", MODELS, ids=[p.parent.name for p in MODELS])
 def test_a_shipped_checkpoint_loads_and_evaluates(path):
-    payload = load_checkpoint(path)  # verifies the digest (format 2)
-    assert payload["format"] == 2 and payload["baseline"] == path.parent.name.rsplit("_s", 1)[0]
+    payload = load_checkpoint(path)  # verifies the digest
+    baseline = path.parent.name.rsplit("_s", 1)[0]
+    assert payload["format"] in READABLE_FORMATS and payload["format"] >= 2  # 1 has no digest
+    assert payload["baseline"] == baseline
+    # the observation width of the baseline as conf/baseline/ defines it today, not as the
+    # checkpoint's own stored config says
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        today = compose("config", overrides=[f"baseline={baseline}"])
+    assert payload["compat"]["obs_dim"] == sum(BLOCKS[b].size for b in observation_blocks(today))
     source = checkpoint_source(str(path.parent))
-    expected_dim = sum(b.stop - b.start for b in PROFILES_BLOCKS(source.profile))
-    assert payload["compat"]["obs_dim"] == expected_dim
     setting = Setting("smoke", None, {"stage": 5, "map": "tiny", "max_steps": 40})
     env_cfg = setting_env_config(source.env_config, setting)
     env = make_eval_env(source.config, env_cfg, setting, 3)
@@ -39,10 +46,3 @@ def test_a_shipped_checkpoint_loads_and_evaluates(path):
     finally:
         env.close()
     assert out["steps"].shape == (3,) and (out["steps"] >= 1).all()
-
-
-def PROFILES_BLOCKS(profile):  # noqa: N802 - the blocks of a profile name or an explicit list
-    from pursuit.env.layout import BLOCKS
-
-    names = PROFILES[profile] if isinstance(profile, str) else profile
-    return [BLOCKS[n] for n in names]
