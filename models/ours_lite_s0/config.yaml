@@ -57,7 +57,7 @@ algorithm:
   gamma: 0.99
   lmbda: 0.95
   clip_epsilon: 0.2
-  entropy_coeff: 0.01
+  entropy_coeff: 0.0
   critic_coeff: 1.0
   loss_critic_type: smooth_l1
   normalize_advantage: true
@@ -72,7 +72,7 @@ model:
   - 128
   - 128
   activation: tanh
-  init_std: 1.0
+  init_std: 0.1
   guidance_prior: true
   prior_yaw_gain: 2.0
   gru_hidden: 128
@@ -91,7 +91,7 @@ train:
   checkpoint_every: 100
   keep_checkpoints: 3
   resume: null
-  progress: true
+  progress: false
   threads: 1
   curriculum:
     start_stage: 1
