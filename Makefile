@@ -17,8 +17,8 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[dev,export,launchers]"
 	touch $(STAMP)
 
-# The main job, ~9 minutes on one core (9.5 measured 2026-12-17, with the setup check): (1) train OURS-LITE from scratch on Stage 1 of the Stage-5 map for 3
-# minutes and evaluate it there; (2) evaluate the shipped Stage-5 OURS-LITE checkpoint
+# The main job, ~9 minutes on one core (9.5 measured 2026-12-17, with the setup check): (1) train
+# OURS-LITE from scratch on Stage 1 of the Stage-5 map for 3 minutes and evaluate it there; (2) evaluate the shipped Stage-5 OURS-LITE checkpoint
 # (models/ours_lite_s0, docs/results.md) and APF+PN on 100 Stage-5 episodes each, with a report;
 # (3) render one Stage-5 episode of each. Each run starts afresh in $(OUT), so it is repeatable.
 SHIPPED ?= models/ours_lite_s0
