@@ -224,9 +224,12 @@ def _leaves(td):
 def continue_episodes(saved: dict | None, env, collector) -> bool:
     """Restore :func:`running_episodes` into a freshly built env and collector. False (nothing
     restored; the caller resets) when there is nothing saved (checkpoint format 2 and earlier) or
-    the saved episodes are of another number of sub-envs."""
+    the saved episodes are of another number of sub-envs or another transform stack."""
     carrier = collector._carrier
+    # Every check comes before the first write, so a refused restore leaves the fresh state whole.
     if saved is None or list(saved["batch_size"]) != list(carrier.batch_size):
+        return False
+    if len(saved["transforms"]) != len(env.transform):
         return False
     # The saved carrier also holds the policy's last outputs (action, loc, ...), which a fresh one
     # lacks; what a fresh one holds (the env's outputs) it must hold too.

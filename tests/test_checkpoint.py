@@ -290,6 +290,13 @@ def test_running_episodes_of_another_size_are_not_restored():
 
     assert not ck.continue_episodes(saved, None, Holder()) and not ck.continue_episodes(None, None, Holder())
 
+    class Env:  # one transform where the saved episodes had two: refused before any write
+        transform = [object()]
+        base_env = None
+
+    other_stack = {"batch_size": [4], "carrier": [], "env": {}, "transforms": [{}, {}]}
+    assert not ck.continue_episodes(other_stack, Env(), Holder())
+
 
 def test_a_release_copy_drops_the_running_episodes_and_verifies(tmp_path):
     big = {"weights": torch.randn(8), "iteration": 4, "episodes": {"carrier": [[["x"], torch.zeros(1000)]]}}
