@@ -4,11 +4,15 @@
     python benchmarks/eval_throughput.py --episodes 100 --seeds 1
     python benchmarks/eval_throughput.py --checkpoint outputs/train/.../checkpoints/last.pt
 
+    python benchmarks/eval_throughput.py --checkpoint models/ours_lite_s0 --seeds 1 --compare
+
 Prints two figures beside the target:
-- measured: the wall time of the suite for the chosen policy, and its episodes/s;
+- measured: the wall time of the suite for the chosen policy, and its episodes/s (with ``--compare``,
+  lockstep and compacted batches, same episodes, one after the other, and their ratio);
 - worst case: the time of one batched step at num_envs = episodes (random actions, episodes not
   allowed to end early) x 3000 steps x seeds, i.e. a policy whose every batch holds one timeout.
-  A batch runs until its longest episode ends, so this bounds any policy's suite time.
+  A lockstep batch runs until its longest episode ends, so this bounds any policy's suite time;
+  compaction (`pursuit-eval compact=true`, the default) stops paying for the ended episodes.
 """
 
 from __future__ import annotations
@@ -31,7 +35,8 @@ def main() -> int:
     parser.add_argument("--checkpoint", default=None, help="evaluate a trained checkpoint instead of APF+PN")
     parser.add_argument("--step-probe", type=int, default=50, help="steps timed for the worst-case figure")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    parser.add_argument("--compare", action="store_true", help="time lockstep and compacted batches")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -54,29 +59,35 @@ def main() -> int:
         f"policy: {source.method}, {args.seeds} x {args.episodes} episodes"
     )
 
-    with tempfile.TemporaryDirectory() as out:
-        start = time.perf_counter()
-        summaries = evaluate_suite(
-            source,
-            suite,
-            out,
-            episodes=args.episodes,
-            seeds=args.seeds,
-            device=args.device,
-            stats={"n_boot": 200},
-            log=print,
+    timings = {}
+    for compact in (False, True) if args.compare else (True,):
+        with tempfile.TemporaryDirectory() as out:
+            start = time.perf_counter()
+            summaries = evaluate_suite(
+                source,
+                suite,
+                out,
+                episodes=args.episodes,
+                seeds=args.seeds,
+                device=args.device,
+                stats={"n_boot": 200},
+                log=print,
+                compact=compact,
+            )
+            suite_s = timings[compact] = time.perf_counter() - start
+            table = read_csv(f"{out}/episodes.csv")
+        # A lockstep batch runs until its longest episode ends: its steps are the per-seed maxima.
+        seeds = set(table["seed"].tolist())
+        batched_steps = sum(int(table["steps"][table["seed"] == s].max()) for s in seeds)
+        steps = summaries["nominal"]["metrics"]["steps"]["mean"]
+        print(
+            f"measured, {'compacted' if compact else 'lockstep'}: {suite_s:.1f} s for {total} episodes = "
+            f"{total / suite_s:.2f} episodes/s; mean episode {steps:.0f} steps, longest per batch "
+            f"{batched_steps} (incl. env builds and outputs); scaled to 3 x 500: "
+            f"{suite_s * 1500 / total:.0f} s (target {TARGET_S} s)"
         )
-        suite_s = time.perf_counter() - start
-        table = read_csv(f"{out}/episodes.csv")
-    # A batch runs until its longest episode ends: the batched steps are the per-seed maxima.
-    batched_steps = sum(int(table["steps"][table["seed"] == s].max()) for s in set(table["seed"].tolist()))
-    steps = summaries["nominal"]["metrics"]["steps"]["mean"]
-    print(
-        f"measured: {suite_s:.1f} s for {total} episodes = {total / suite_s:.2f} episodes/s; mean episode "
-        f"{steps:.0f} steps, {batched_steps} batched steps, {suite_s / batched_steps * 1e3:.1f} ms each "
-        f"(incl. env build and outputs); scaled to 3 x 500: {suite_s * 1500 / total:.0f} s "
-        f"(target {TARGET_S} s)"
-    )
+    if args.compare:
+        print(f"compacted / lockstep wall time: {timings[True] / timings[False]:.2f}")
 
     setting = suite_settings(suite)[0]
     env_cfg = setting_env_config(source.env_config, setting)

@@ -1,18 +1,20 @@
-"""Training throughput: pursuit's full loop next to torchrl's MAPPO recipe on VMAS, in one process.
+"""Training throughput: pursuit's full loop next to torchrl's multi-agent PPO recipe on VMAS, like for like.
 
-    .venv/bin/python benchmarks/train_throughput.py [--iterations 3] [--rounds 3] [--threads 1] ...
+    .venv/bin/python benchmarks/train_throughput.py [--iterations 3] [--rounds 3] [--threads 1] [--compile]
 
 Ours: `pursuit.train.train` (collect with PursuitEnv + transforms, multi-agent GAE, PPO epochs,
 logging, curriculum) at the given batch settings. Reference: the loop of torchrl's
-`sota-implementations/multiagent/mappo_ippo.py` (MAPPO, centralised critic) on VMAS `simple_tag`
-with 4 adversaries (the trained group; the single prey holds still), with the same sub-envs,
-rollout steps, epochs, minibatch and network size. Frames are env steps of the whole batch in
-both. The first iteration of each is warm-up and is not counted. SPEC §10 target: ratio >= 1.0,
-and <= 4 GiB resident at default settings. Needs the `bench` extra (vmas).
+`sota-implementations/multiagent/mappo_ippo.py` on VMAS `simple_tag` with 4 adversaries (the
+trained group; the single prey holds still), with the same sub-envs, rollout steps, epochs,
+minibatch and network size. Frames are env steps of the whole batch in both. The first iteration
+of each is warm-up and is not counted (with ``--compile`` it holds the compilation).
 
-``--ippo-reference`` also times the recipe's IPPO flavour (``centralised=False``, ``IPPOLoss``):
-its critic, like ours, runs once per agent, 4x the rows of the MAPPO critic's one per frame, so
-the pair separates the loop's speed from the critic's size (no target).
+Two pairs, like for like, each timed in alternating rounds in one process: our IPPO baseline
+(``--ippo-baseline``, default ours_lite) against the recipe's IPPO flavour (``centralised=False``,
+``IPPOLoss``, a per-agent critic), and our MAPPO baseline (``--mappo-baseline``, ctde_mappo: one
+critic pass per frame over the state) against the recipe's MAPPO (its centralised critic). Target:
+both median ratios >= 1.0 at the defaults, one thread; <= 4 GiB resident. Needs the `bench` extra
+(vmas).
 """
 
 from __future__ import annotations
@@ -38,10 +40,11 @@ from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
 from pursuit.train import CONF_DIR, train
 
 
-def ours(args) -> float:
+def ours(args, baseline: str) -> float:
     frames_per_batch = args.num_envs * args.rollout_steps
     overrides = [
-        f"baseline={args.baseline}", "logger=csv", f"device={args.device}", f"env.map={args.map}",
+        f"baseline={baseline}", f"train.compile={args.compile}", "logger=csv", f"device={args.device}",
+        f"env.map={args.map}",
         f"train.num_envs={args.num_envs}", f"train.rollout_steps={args.rollout_steps}",
         f"train.num_epochs={args.epochs}", f"train.minibatch_size={args.minibatch}",
         f"train.total_frames={(args.iterations + 1) * frames_per_batch}", "train.checkpoint_every=0",
@@ -149,12 +152,12 @@ def main() -> None:
     parser.add_argument("--cells", type=int, default=defaults.model.actor_cells[0], help="hidden width")
     parser.add_argument("--iterations", type=int, default=3, help="timed iterations after one warm-up")
     parser.add_argument("--map", default="stage5")
-    parser.add_argument("--baseline", default="ours_lite")
+    parser.add_argument("--ippo-baseline", default="ours_lite", help="our IPPO baseline of the first pair")
+    parser.add_argument("--mappo-baseline", default="ctde_mappo", help="our MAPPO baseline, second pair")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=defaults.train.threads)
-    parser.add_argument("--rounds", type=int, default=3, help="alternating reference/ours rounds")
-    parser.add_argument("--ippo-reference", action="store_true",
-                        help="also time the recipe's IPPO flavour (per-agent critic, no target)")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of the four loops")
+    parser.add_argument("--compile", action="store_true", help="train.compile=true for ours")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"settings: {args.num_envs} sub-envs x {args.rollout_steps} steps = "
@@ -163,10 +166,14 @@ def main() -> None:
           f"{args.cells}x2 MLPs, device {args.device}, {args.threads} thread(s)", flush=True)
     # Rounds alternate the loops, so a change in the machine's load hits them alike; the summary
     # is each round's ratio and their median.
-    loops = {"torchrl MAPPO recipe, VMAS simple_tag (4 adversaries)": lambda: reference(args)}
-    if args.ippo_reference:
-        loops["the same recipe, IPPO flavour (per-agent critic)"] = lambda: reference(args, centralised=False)
-    loops[f"pursuit-train ({args.baseline}, map {args.map})"] = lambda: ours(args)
+    pairs = [
+        ("the recipe, IPPO flavour (per-agent critic)", lambda: reference(args, centralised=False),
+         f"pursuit-train {args.ippo_baseline}", lambda: ours(args, args.ippo_baseline)),
+        ("the recipe, MAPPO (centralised critic)", lambda: reference(args),
+         f"pursuit-train {args.mappo_baseline}", lambda: ours(args, args.mappo_baseline)),
+    ]
+    loops = {name: loop for ref_name, ref, our_name, our in pairs
+             for name, loop in ((ref_name, ref), (our_name, our))}
     rates = {name: [] for name in loops}
     for r in range(args.rounds):
         for name, loop in loops.items():
@@ -175,11 +182,10 @@ def main() -> None:
             rates[name].append(rate)
             print(f"round {r + 1}: {name}: {rate:8.0f} frames/s  (collect {split['collect_s']:.2f} s + "
                   f"update {split['update_s']:.2f} s per batch)", flush=True)
-    *references, (_, mine) = rates.items()
-    for (name, ref), target in zip(references, ("(target >= 1.0)", "(no target)")):
-        ratios = [m / f for m, f in zip(mine, ref)]
-        print(f"ratio ours / {name}: {' / '.join(f'{x:.2f}' for x in ratios)}, "
-              f"median of {len(ratios)} round(s) {statistics.median(ratios):.2f}  {target}")
+    for ref_name, _, our_name, _ in pairs:
+        ratios = [m / f for m, f in zip(rates[our_name], rates[ref_name])]
+        print(f"ratio {our_name} / {ref_name}: {' / '.join(f'{x:.2f}' for x in ratios)}, "
+              f"median of {len(ratios)} round(s) {statistics.median(ratios):.2f}  (target >= 1.0)")
     rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     print(f"peak resident memory of this process: {rss_gib:.2f} GiB  (target <= 4 GiB)")
     sys.stdout.flush()

@@ -15,6 +15,7 @@ deterministic: true
 device: cpu
 threads: 1  # torch intra-op threads (1: the env step is many small ops); 0 = torch's default
 seed_offset: 10000
+compact: true  # move the running episodes to a smaller env once half the batch has ended (docs/evaluation.md)
 
 tracker:
   backend: wandb

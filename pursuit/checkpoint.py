@@ -58,6 +58,18 @@ def save_checkpoint(payload: dict, directory: str | Path, iteration: int, keep: 
     return directory / LAST
 
 
+def weights(module: torch.nn.Module) -> dict:
+    """``module.state_dict()`` without meta-device tensors.
+
+    After a ``torch.compile``d forward (``train.compile``), torchrl's ``MultiAgentMLP`` leaves the
+    meta-device tensors of its functional copy (``_empty_net``) registered as parameters, so they
+    appear in ``state_dict()`` (torch 2.13, torchrl 0.14: compile ``lambda x: mlp(x).sum()`` with
+    ``backend="eager"`` and call it once). They hold no data and a fresh module has no such keys, so
+    a checkpoint leaves them out; the weights themselves are in ``params``.
+    """
+    return {k: v for k, v in module.state_dict().items() if not v.is_meta}
+
+
 def _iteration_of(path: Path) -> float:
     try:
         return int(path.stem.removeprefix("iter_"))
@@ -199,6 +211,13 @@ def restore_rng_state(state: dict, generators: dict[str, torch.Generator] | None
     for name, generator in (generators or {}).items():
         if name in state["generators"]:
             generator.set_state(state["generators"][name])
+
+
+def env_generators(env) -> dict[str, torch.Generator]:
+    """Every ``torch.Generator`` held by the base env or a transform, by attribute path."""
+    owners = {"env": env.base_env, **{f"transform{i}": t for i, t in enumerate(env.transform)}}
+    return {f"{name}.{attr}": value for name, owner in owners.items()
+            for attr, value in vars(owner).items() if isinstance(value, torch.Generator)}
 
 
 def running_episodes(env, collector) -> dict:

@@ -123,6 +123,10 @@ class TrainConfig:
     # torch intra-op threads; 0 leaves torch's default. Project choice: 1, because the networks and
     # the env's ops are small and extra threads mostly wait (docs/performance.md, "Threads").
     threads: int = 1
+    # torch.compile the PPO update (loss, backward, clipping, Adam step) and the collector's policy.
+    # Off by default: it costs a compile at start-up and the gain depends on the machine
+    # (docs/performance.md, "torch.compile"); nothing else changes with it.
+    compile: bool = False
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
 
 

@@ -95,6 +95,10 @@ class EvalAppConfig:
     device: str = "cpu"
     threads: int = 1  # torch intra-op threads; 0 keeps torch's default (PursuitEnv warns above 1 on CPU)
     seed_offset: int = 10_000  # env seed = seed_offset + seed, away from the training seeds
+    # Move the running episodes to a smaller env once half the batch has ended (evaluate.compacted):
+    # the same episodes' distribution at a fraction of the steps; false steps the whole batch
+    # until its longest episode ends.
+    compact: bool = True
     env: Any = field(default_factory=EnvOverrides)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     stats: StatsConfig = field(default_factory=StatsConfig)

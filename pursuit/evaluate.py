@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from pursuit import checkpoint as ckpt
 from pursuit import metrics
 from pursuit.env.keys import AGENT_INFO, REWARD
 from pursuit.eval_config import EvalConfigError, Setting, resolve_counts, suite_settings
@@ -69,9 +70,18 @@ def _reseed(env: EnvBase, seed: int) -> None:
 
 
 def run_episodes(
-    env: EnvBase, policy, max_steps: int, *, deterministic: bool = True, check_every: int = 16
+    env: EnvBase, policy, max_steps: int, *, deterministic: bool = True, check_every: int = 16,
+    rebuild: Callable[[int], EnvBase] | None = None, compact_at: float = 0.5, min_envs: int = 16,
 ) -> dict[str, torch.Tensor]:
-    """One episode per sub-environment, all in lockstep; per-env outcome tensors [E]."""
+    """One episode per sub-environment; per-env outcome tensors [E].
+
+    Every ``check_every`` steps, when at most ``compact_at`` of the sub-envs still play and more
+    than ``min_envs`` do, and ``rebuild(n)`` is given (a fresh env of the same config with ``n``
+    sub-envs), the running episodes move to a rebuilt env of just those (`compacted`), so a batch
+    stops paying for the episodes that ended: a batch runs as long as its longest episode (up to
+    the 3000-step limit) while most end near 1,000 steps. Each episode keeps its outcome slot; the
+    caller's env is left as it is (not closed).
+    """
     num_envs = env.batch_size[0]
     device = env.device
     zeros_b = torch.zeros(num_envs, dtype=torch.bool, device=device)
@@ -80,33 +90,77 @@ def run_episodes(
     steps = torch.zeros(num_envs, dtype=torch.long, device=device)
     returns = torch.zeros(num_envs, dtype=torch.float64, device=device)
     kind = torch.zeros(num_envs, dtype=torch.long, device=device)  # index into COLLISION_KINDS
+    rows = torch.arange(num_envs, device=device)  # the outcome slot of each sub-env of `env`
     has_team_reward = None
     exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
-    with torch.no_grad(), set_exploration_type(exploration):
-        td = env.reset()
-        for t in range(max_steps):
-            td = env.step(policy(td))
-            nxt = td["next"]
-            running = ~finished
-            if has_team_reward is None:
-                has_team_reward = ("info", "team_reward") in nxt.keys(True)
-            if has_team_reward:  # the env's mean over alive pursuers (SPEC §6)
-                team_reward = nxt["info", "team_reward"].reshape(num_envs)
-            else:
-                team_reward = nxt[REWARD].reshape(num_envs, -1).mean(-1)
-            returns += torch.where(running, team_reward.to(returns.dtype), 0.0)
-            ended = nxt["done"].reshape(num_envs) & running
-            for k in flags:
-                flags[k] = torch.where(ended, nxt["info", k].reshape(num_envs).bool(), flags[k])
-            steps = torch.where(ended, t + 1, steps)
-            kind = torch.where(ended, _collision_kind(nxt, num_envs), kind)
-            finished |= ended
-            if (t + 1) % check_every == 0 and bool(finished.all()):
-                break
-            td = env.step_mdp(td)
+    caller_env = env
+    try:
+        with torch.no_grad(), set_exploration_type(exploration):
+            td = env.reset()
+            for t in range(max_steps):
+                td = env.step(policy(td))
+                nxt = td["next"]
+                n = len(rows)
+                running = ~finished[rows]
+                if has_team_reward is None:
+                    has_team_reward = ("info", "team_reward") in nxt.keys(True)
+                if has_team_reward:  # the env's mean over alive pursuers (SPEC §6)
+                    team_reward = nxt["info", "team_reward"].reshape(n)
+                else:
+                    team_reward = nxt[REWARD].reshape(n, -1).mean(-1)
+                returns[rows] += torch.where(running, team_reward.to(returns.dtype), 0.0)
+                ended = nxt["done"].reshape(n) & running
+                for k in flags:
+                    flags[k][rows] = torch.where(ended, nxt["info", k].reshape(n).bool(), flags[k][rows])
+                steps[rows] = torch.where(ended, t + 1, steps[rows])
+                kind[rows] = torch.where(ended, _collision_kind(nxt, n), kind[rows])
+                finished[rows] |= ended
+                td = env.step_mdp(td)
+                if (t + 1) % check_every == 0:
+                    live = ~finished[rows]
+                    n_live = int(live.sum())
+                    if n_live == 0:
+                        break
+                    if rebuild is not None and n_live <= compact_at * n and n_live > min_envs:
+                        keep = live.nonzero().squeeze(-1)
+                        smaller = compacted(env, keep, rebuild)
+                        if env is not caller_env:
+                            env.close()
+                        env, td, rows = smaller, td[keep], rows[keep]
+    finally:
+        if env is not caller_env:
+            env.close()
     if not bool(finished.all()):
         raise RuntimeError(f"{int((~finished).sum())} sub-environments did not end within {max_steps} steps")
     return {**flags, "steps": steps, "return": returns, "collision_kind": kind}
+
+
+def compacted(env: TransformedEnv, keep: torch.Tensor, rebuild: Callable[[int], EnvBase]) -> TransformedEnv:
+    """A rebuilt env holding the episodes of sub-envs ``keep`` of ``env``, continuing them: the base
+    env's game state, each transform's per-env buffers (``per_env_buffers``) and every random
+    generator's state. What a transform computes from its config (channel indices) comes with the
+    rebuild. The random draws after this point differ from an uncompacted run's (they are drawn
+    for fewer sub-envs), so a compacted evaluation is another sample of the same episodes'
+    distribution, reproducible from its seed."""
+    smaller = rebuild(len(keep))
+    state = env.base_env.episode_state()
+    smaller.base_env.load_episode_state({
+        "game": {k: v[keep] for k, v in state["game"].items()},
+        "last_obs": state["last_obs"][keep], "last_critic_state": state["last_critic_state"][keep],
+    })
+    for old, new in zip(env.transform, smaller.transform, strict=True):
+        for name in getattr(old, "per_env_buffers", ()):
+            value = getattr(old, name)
+            setattr(new, name, None if value is None else value[keep])
+    fresh = ckpt.env_generators(smaller)
+    owners = {"env": smaller.base_env, **{f"transform{i}": t for i, t in enumerate(smaller.transform)}}
+    for path, generator in ckpt.env_generators(env).items():
+        owner_name, attr = path.split(".")  # the names of ckpt.env_generators
+        owner = owners[owner_name]
+        if path not in fresh:  # created lazily on first use (ObservationNoise)
+            vars(owner)[attr] = torch.Generator(device=generator.device)
+        vars(owner)[attr].set_state(generator.get_state())
+    return smaller
 
 
 # What ended a collision episode; several on one step are labelled by the first in this order.
@@ -178,6 +232,7 @@ def evaluate_suite(
     stats: dict | None = None,
     tracker=None,
     log: Callable[[str], None] = print,
+    compact: bool = True,
 ) -> dict[str, dict]:
     """Evaluate `source` on every setting of `suite`; skip settings already written in `out_dir`.
 
@@ -229,7 +284,14 @@ def evaluate_suite(
                 policy = source.make_policy(env, env_cfg)
             _reseed(env, seed_offset + seed)
             start = time.perf_counter()
-            outcome = run_episodes(env, policy, int(env_cfg.max_steps), deterministic=deterministic)
+            # Compaction rebuilds the env, so it needs one whose running episodes it can move.
+            movable = compact and hasattr(getattr(env, "base_env", None), "episode_state")
+            rebuild = None
+            if movable:
+                def rebuild(n, env_cfg=env_cfg, setting=setting):
+                    return env_factory(env_cfg, setting, n)
+            outcome = run_episodes(env, policy, int(env_cfg.max_steps), deterministic=deterministic,
+                                   rebuild=rebuild)
             elapsed = time.perf_counter() - start
             table = episode_table(
                 outcome,

@@ -46,7 +46,9 @@ class RandomPolicy:
         self.device = device
 
     def __call__(self, td):
-        action = torch.rand(self.action_shape, generator=self.generator, device=self.device) * 2 - 1
+        # The batch from the input, so it also serves a compacted evaluation env of fewer sub-envs.
+        shape = (*td.batch_size, *self.action_shape[td.batch_dims:])
+        action = torch.rand(shape, generator=self.generator, device=self.device) * 2 - 1
         td.set(ACTION, action)
         return td
 

@@ -108,11 +108,12 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         frames_per_batch=frames_per_batch,
         total_frames=max(0, n_iterations - iteration) * frames_per_batch,
         auto_register_policy_transforms=False,  # make_env adds the GRU's InitTracker and primer
+        compile_policy=True if cfg.train.compile else None,
     )
     if payload is not None:
         # Building the collector reset the envs; the checkpoint's running episodes and random
         # state replace that, so the run continues exactly where the unbroken one is.
-        ckpt.restore_rng_state(payload["rng"], env_generators(env))
+        ckpt.restore_rng_state(payload["rng"], ckpt.env_generators(env))
         if not ckpt.continue_episodes(payload.get("episodes"), env, collector):
             print(f"pursuit-train: {resume_path} holds no running episodes of {cfg.train.num_envs} "
                   f"sub-envs; starting fresh ones", file=sys.stderr)
@@ -127,6 +128,25 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     )
     n_minibatches = frames_per_batch // cfg.train.minibatch_size
     train_keys = train_keys_of(loss_module)
+
+    def update(minibatch):
+        """One PPO step on a minibatch: its losses and diagnostics, detached."""
+        loss_vals = loss_module(minibatch)
+        loss_value = sum(loss_vals[key] for key in LOSS_KEYS)
+        loss_value.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(
+            loss_module.parameters(), cfg.train.max_grad_norm or float("inf")
+        )
+        optim.step()
+        optim.zero_grad()
+        diagnostics = loss_vals.select(*LOSS_KEYS, *DIAGNOSTIC_KEYS, strict=False).detach()
+        return diagnostics.set("grad_norm", grad_norm)
+
+    if cfg.train.compile:
+        # As torchrl's PPO recipes do: the whole step is one compiled function; the loss's backward
+        # graph is compiled with its forward (AOTAutograd), `.backward()` is a graph break, and the
+        # clipping and the Adam step after it are a second graph.
+        update = torch.compile(update)
 
     logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
     checkpoint_dir = output_dir / "checkpoints"
@@ -164,16 +184,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         with set_recurrent_mode(recurrent):
             for _ in range(cfg.train.num_epochs):
                 for _ in range(n_minibatches):
-                    loss_vals = loss_module(replay_buffer.sample())
-                    loss_value = sum(loss_vals[key] for key in LOSS_KEYS)
-                    loss_value.backward()
-                    grad_norm = torch.nn.utils.clip_grad_norm_(
-                        loss_module.parameters(), cfg.train.max_grad_norm or float("inf")
-                    )
-                    optim.step()
-                    optim.zero_grad()
-                    training_tds.append(loss_vals.select(*LOSS_KEYS, *DIAGNOSTIC_KEYS, strict=False)
-                                        .detach().set("grad_norm", grad_norm))
+                    training_tds.append(update(replay_buffer.sample()))
         scheduler.step()
         collector.update_policy_weights_()
         update_time = time.perf_counter() - update_start
@@ -228,13 +239,13 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                     "seed": cfg.seed,
                     "config": OmegaConf.to_yaml(cfg, resolve=True),
                     "compat": signature(cfg, env),
-                    "policy": policy.state_dict(),
-                    "critic": critic.state_dict(),
-                    "loss": loss_module.state_dict(),
+                    "policy": ckpt.weights(policy),
+                    "critic": ckpt.weights(critic),
+                    "loss": ckpt.weights(loss_module),
                     "optimizer": optim.state_dict(),
                     "scheduler": scheduler.state_dict(),
                     "curriculum": curriculum.state_dict(),
-                    "rng": ckpt.rng_state(env_generators(env)),
+                    "rng": ckpt.rng_state(ckpt.env_generators(env)),
                     "episodes": ckpt.running_episodes(env, collector),
                     "metrics": metrics,
                 },
@@ -278,13 +289,6 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
     np.random.seed(seed)
     random.seed(seed)
-
-
-def env_generators(env) -> dict[str, torch.Generator]:
-    """Every ``torch.Generator`` held by the base env or a transform, by attribute path."""
-    owners = {"env": env.base_env, **{f"transform{i}": t for i, t in enumerate(env.transform)}}
-    return {f"{name}.{attr}": value for name, owner in owners.items()
-            for attr, value in vars(owner).items() if isinstance(value, torch.Generator)}
 
 
 # An absolute path: Hydra resolves a relative one against the package (`pkg://`), and conf/ lives

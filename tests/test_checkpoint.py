@@ -303,3 +303,26 @@ def test_a_release_copy_drops_the_running_episodes_and_verifies(tmp_path):
     src = ck.save_checkpoint(big, tmp_path / "run", 4, periodic=False)
     copy = ck.load_checkpoint(ck.release_copy(src, tmp_path / "ship"))
     assert "episodes" not in copy and torch.equal(copy["weights"], big["weights"]) and copy["iteration"] == 4
+
+
+def test_weights_of_a_compiled_multiagent_mlp_load_into_a_fresh_one():
+    """train.compile: after a compiled forward torchrl's MultiAgentMLP lists meta tensors in its
+    state_dict; the checkpoint's weights leave them out, so they hash and load into a fresh net."""
+    from torchrl.modules import MultiAgentMLP
+
+    def make():
+        torch.manual_seed(0)
+        return MultiAgentMLP(n_agent_inputs=5, n_agent_outputs=2, n_agents=4, centralized=False,
+                             share_params=True, num_cells=[8])
+
+    mlp, fresh = make(), make()
+    with torch.no_grad():
+        for p in mlp.parameters():
+            p.add_(1.0)
+    torch.compile(lambda x: mlp(x).sum(), backend="eager")(torch.randn(3, 4, 5)).backward()
+    weights = ck.weights(mlp)
+    assert set(weights) == set(fresh.state_dict())
+    ck.payload_digest({"policy": weights})  # a meta tensor has no bytes to hash
+    fresh.load_state_dict(weights)
+    x = torch.randn(3, 4, 5)
+    torch.testing.assert_close(fresh(x), mlp(x))

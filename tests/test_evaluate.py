@@ -16,7 +16,7 @@ from torchrl.envs import EnvBase
 
 from pursuit import metrics
 from pursuit.eval_app import CONF_DIR, main
-from pursuit.eval_config import EvalConfigError, register_configs, resolve_counts, suite_settings
+from pursuit.eval_config import EvalConfigError, Setting, register_configs, resolve_counts, suite_settings
 from pursuit.evaluate import evaluate_suite, run_episodes
 from pursuit.policies import PolicySource, RandomPolicy, scripted_source
 
@@ -288,3 +288,59 @@ def test_end_to_end_train_evaluate_report(tmp_path, capsys):
     assert (tmp_path / "report" / "speed.png").stat().st_size > 1000
     marl = json.loads((tmp_path / "report" / "marl_eval.json").read_text())
     assert set(marl["pursuit"]["speed-evader_speed=3.0"]) == {"OURS-LITE", "APF+PN"}
+
+
+def _tiny_eval_env_factory(action_delay: int = 0, noise_sigma: float = 0.0, **env):
+    from pursuit.evaluate import make_eval_env
+    from pursuit.policies import scripted_source
+
+    source = scripted_source("apf_pn")
+    env_cfg = OmegaConf.merge(source.env_config, {"map": "tiny", "stage": 1, "max_steps": 160, **env})
+    setting = Setting("test", None, {}, noise_sigma=noise_sigma, action_delay=action_delay)
+    built = []
+
+    def factory(n):
+        built.append(n)
+        return make_eval_env(source.config, env_cfg, setting, n)
+
+    return factory, source.make_policy(factory(1), env_cfg), built
+
+
+def test_compaction_continues_the_running_episodes_exactly():
+    """With nothing random after the reset (the geodesic evader, greedy APF+PN), moving the running
+    episodes to ever smaller envs must leave every episode's outcome as the full batch plays it:
+    the game state, the action delay's ring and the outcome slots all move with them."""
+    from pursuit.evaluate import _reseed
+
+    factory, policy, built = _tiny_eval_env_factory(action_delay=2, evader_policy="geodesic")
+    outcomes = []
+    for rebuild in (None, factory):
+        env = factory(40)
+        _reseed(env, 3)
+        outcomes.append(run_episodes(env, policy, 160, check_every=4, rebuild=rebuild, min_envs=1))
+    full, compacted = outcomes
+    assert len(built) > 3 and built[-1] < 20, f"compaction never shrank the batch: {built}"
+    steps = full["steps"]
+    assert steps.min() < steps.max() / 2, "the episodes must end at different steps"
+    for key in full:
+        assert torch.equal(full[key], compacted[key]), key
+
+
+def test_every_per_env_buffer_is_declared_for_compaction():
+    """A transform buffer whose shape follows the number of sub-envs must be in its
+    `per_env_buffers`, or compaction would carry it over unsliced."""
+    from pursuit.builders import make_env
+
+    factory, _, _ = _tiny_eval_env_factory(action_delay=1, noise_sigma=0.1)
+    train_cfg = tiny_training_config()
+    shapes, declared = [{}, {}], set()
+    for shape_of, n in zip(shapes, (3, 5), strict=True):
+        for env in (factory(n), make_env(train_cfg, n, "cpu", training=True)):  # eval stack; the gate
+            env.rollout(2)
+            for t in env.transform:
+                declared |= {(type(t).__name__, b) for b in getattr(t, "per_env_buffers", ())}
+                for name, buf in t.named_buffers(recurse=False):
+                    shape_of[(type(t).__name__, name)] = None if buf is None else tuple(buf.shape)
+    varying = {key for key, shape in shapes[0].items() if shapes[1][key] != shape}
+    assert {("ActionDelay", "ring"), ("VisibilityGate", "steps")} <= varying, varying
+    assert varying <= declared, f"undeclared per-env buffers: {sorted(varying - declared)}"

@@ -31,6 +31,9 @@ class ActionDelay(Transform):
     ``inv`` from a replay buffer would push into the ring.
     """
 
+    # Buffers with one row per sub-env (dim 0): what evaluation's compaction slices.
+    per_env_buffers = ("ring", "head")
+
     def __init__(self, steps: int, action_key=ACTION_KEY):
         if isinstance(steps, bool) or int(steps) != steps or int(steps) < 0:
             raise TransformConfigError(f"delay steps must be an integer >= 0, got {steps}")

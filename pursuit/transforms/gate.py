@@ -52,6 +52,9 @@ class VisibilityGate(ChannelTransform):
     ``"state"`` (the centralised critic's input) is not gated: the critic is privileged anyway.
     """
 
+    # Buffers with one row per sub-env (dim 0): what evaluation's compaction slices.
+    per_env_buffers = ("steps", "closed")
+
     def __init__(
         self,
         tau: float | None,
