@@ -120,16 +120,22 @@ def main_table(results: dict) -> list[str]:
         "| method | source | " + " | ".join(h for _, h in MAIN_COLUMNS) + " | episodes × units |",
         "|---|---|" + "---|" * len(MAIN_COLUMNS) + "---|",
     ]
-    for method in method_order(by_method):
-        entry = by_method[method]
-        s = entry["summaries"][entry["settings"][0]]
-        cells = [_fmt(s["metrics"][k], _digits(k)) for k, _ in MAIN_COLUMNS]
-        n = f"{s['episodes'] // len(s['units'])} × {len(s['units'])} {entry['unit']}s"
-        lines.append(f"| {display_name(method)} | ours | " + " | ".join(cells) + f" | {n} |")
-        paper = PAPER_MAIN.get(display_name(method))
+    # The paper's six rows always appear, in its order, so a method not yet evaluated says so.
+    evaluated = {display_name(m): m for m in method_order(by_method)}
+    for name in [*PAPER_MAIN, *(n for n in evaluated if n not in PAPER_MAIN)]:
+        method = evaluated.get(name)
+        if method is None:
+            lines.append(f"| {name} | ours | " + " | ".join("not evaluated" for _ in MAIN_COLUMNS) + " | — |")
+        else:
+            entry = by_method[method]
+            s = entry["summaries"][entry["settings"][0]]
+            cells = [_fmt(s["metrics"][k], _digits(k)) for k, _ in MAIN_COLUMNS]
+            n = f"{s['episodes'] // len(s['units'])} × {len(s['units'])} {entry['unit']}s"
+            lines.append(f"| {name} | ours | " + " | ".join(cells) + f" | {n} |")
+        paper = PAPER_MAIN.get(name)
         if paper:
             cells = [f"{paper[k][0]:.{_digits(k)}f} ± {paper[k][1]:.{_digits(k)}f}" for k, _ in MAIN_COLUMNS]
-            lines.append(f"| {display_name(method)} | paper | " + " | ".join(cells) + " | 500 × 3 seeds |")
+            lines.append(f"| {name} | paper | " + " | ".join(cells) + " | 500 × 3 seeds |")
     ci_lines = [
         "",
         "95 % bootstrap confidence intervals of our mean over units:",

@@ -107,6 +107,11 @@ def test_markdown_has_main_table_with_paper_numbers_and_zeroshot_by_density(repo
     assert "| OURS-LITE | ours | 0.875 ± 0.125 |" in text  # runs at 4/4 and 3/4: std over 2 runs 0.125
     paper = PAPER_MAIN["APF+PN"]["success"]
     assert f"| APF+PN | paper | {paper[0]:.3f} ± {paper[1]:.3f} |" in text
+    # The paper's six rows, in its order, the ones not evaluated marked so.
+    rows = [line.split(" | ")[0].lstrip("| ") for line in text.splitlines() if " | paper | " in line]
+    assert rows == list(PAPER_MAIN)
+    assert "| CTDE MAPPO | ours | not evaluated |" in text
+    assert "| OURS-LITE | ours | not evaluated" not in text
     assert "![speed](speed.png)" in text and "![zeroshot](zeroshot.png)" in text
     assert "| 0.08 | OURS-LITE |" in text and "| 0.24 | APF+PN |" in text
     assert text.index("| 0.08 |") < text.index("| 0.24 |")
