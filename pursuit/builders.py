@@ -84,8 +84,10 @@ def make_critic(cfg, env):
                               dims["n_agents"], env.device)
 
 
-def make_loss(cfg, actor, critic):
-    """torchrl's ``IPPOLoss`` or ``MAPPOLoss`` with its multi-agent GAE on per-agent rewards."""
+def make_loss(cfg, actor, critic, functional: bool = True):
+    """torchrl's ``IPPOLoss`` or ``MAPPOLoss`` with its multi-agent GAE on per-agent rewards.
+    ``functional`` is torchrl's (its default: the loss holds the parameters and swaps them into
+    the modules on every call); ``benchmarks/update_profile.py`` times the other mode."""
     alg = cfg.algorithm
     value_norm = {"none": None, "popart": PopArtValueNorm, "running": RunningValueNorm}[alg.value_norm]
     loss = LOSSES[alg.name](
@@ -98,6 +100,7 @@ def make_loss(cfg, actor, critic):
         normalize_advantage=alg.normalize_advantage,
         clip_value=alg.clip_value,
         value_norm=value_norm(shape=1) if value_norm is not None else None,
+        functional=functional,
     )
     # The reward is per agent; done/terminated stay at the root, and MultiAgentGAE broadcasts
     # them over the agent dim.

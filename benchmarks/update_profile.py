@@ -1,0 +1,97 @@
+"""Where the PPO update's time goes, and what the loss's `functional` mode costs, at pursuit-train's defaults.
+
+    .venv/bin/python benchmarks/update_profile.py [--baseline ours_lite] [--rounds 3] [--minibatches 32]
+
+Builds the default run's env, policy, critic and loss (`pursuit.builders`, as `pursuit-train` does),
+collects one batch with torchrl's `Collector`, computes GAE, then times minibatch steps (loss
+forward, backward, clipping, Adam) in two variants, alternating rounds in one process:
+
+- `functional=True`: torchrl's default, what `pursuit-train` runs; the loss keeps the actor's and
+  critic's parameters as `TensorDictParams` and swaps them into the modules on every call;
+- `functional=False`: the modules keep their own parameters (no swap).
+
+Then prints torch.profiler's top operators of the default variant, by self CPU time. No target:
+the figures tell which change of issue 16's list would pay.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+
+from pursuit.builders import make_critic, make_env, make_loss, make_policy
+from pursuit.train import CONF_DIR, LOSS_KEYS, train_keys_of
+
+
+def build(cfg, functional: bool):
+    torch.manual_seed(0)
+    env = make_env(cfg, cfg.train.num_envs)
+    env.set_seed(0)
+    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
+    loss = make_loss(cfg, policy, critic, functional=functional)
+    return env, policy, loss
+
+
+def minibatch_step_s(loss, optim, buffer, n: int, max_grad_norm: float) -> float:
+    start = time.perf_counter()
+    for _ in range(n):
+        vals = loss(buffer.sample())
+        sum(vals[k] for k in LOSS_KEYS).backward()
+        torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+        optim.step()
+        optim.zero_grad()
+    return (time.perf_counter() - start) / n
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", default="ours_lite")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--minibatches", type=int, default=32, help="timed minibatch steps per round")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("overrides", nargs="*", help="pursuit-train overrides, e.g. train.num_envs=64")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        cfg = compose("config", overrides=[f"baseline={args.baseline}", "logger=none", *args.overrides])
+    frames = cfg.train.num_envs * cfg.train.rollout_steps
+    variants = {}
+    for functional in (True, False):
+        env, policy, loss = build(cfg, functional)
+        collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames,
+                              auto_register_policy_transforms=False)
+        data = next(iter(collector))
+        collector.shutdown()
+        with torch.no_grad():
+            loss.value_estimator(data)
+        buffer = ReplayBuffer(storage=LazyTensorStorage(frames), sampler=SamplerWithoutReplacement(),
+                              batch_size=cfg.train.minibatch_size)
+        buffer.extend(data.select(*train_keys_of(loss), strict=False).reshape(-1))
+        optim = torch.optim.Adam(loss.parameters(), cfg.train.lr)
+        minibatch_step_s(loss, optim, buffer, 2, cfg.train.max_grad_norm)  # warm-up
+        variants[f"functional={functional}"] = (loss, optim, buffer)
+    print(f"{args.baseline}: minibatch {cfg.train.minibatch_size} frames, {torch.get_num_threads()} thread(s)",
+          flush=True)
+    times = {name: [] for name in variants}
+    for r in range(args.rounds):
+        for name, (loss, optim, buffer) in variants.items():
+            step_s = minibatch_step_s(loss, optim, buffer, args.minibatches, cfg.train.max_grad_norm)
+            times[name].append(step_s)
+            print(f"round {r + 1}: {name}: {times[name][-1] * 1e3:.1f} ms per minibatch step", flush=True)
+    base, plain = (statistics.median(times[n]) for n in variants)
+    print(f"functional=False / functional=True, median: {plain / base:.2f}")
+
+    loss, optim, buffer = variants["functional=True"]
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        minibatch_step_s(loss, optim, buffer, 8, cfg.train.max_grad_norm)
+    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))
+
+
+if __name__ == "__main__":
+    main()
