@@ -76,8 +76,8 @@ def main() -> None:
         optim = torch.optim.Adam(loss.parameters(), cfg.train.lr)
         minibatch_step_s(loss, optim, buffer, 2, cfg.train.max_grad_norm)  # warm-up
         variants[f"functional={functional}"] = (loss, optim, buffer)
-    print(f"{args.baseline}: minibatch {cfg.train.minibatch_size} frames, {torch.get_num_threads()} thread(s)",
-          flush=True)
+    threads = torch.get_num_threads()
+    print(f"{args.baseline}: minibatch {cfg.train.minibatch_size} frames, {threads} thread(s)", flush=True)
     times = {name: [] for name in variants}
     for r in range(args.rounds):
         for name, (loss, optim, buffer) in variants.items():
