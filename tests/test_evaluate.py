@@ -306,22 +306,12 @@ def _tiny_eval_env_factory(source=None, action_delay: int = 0, noise_sigma: floa
 
 
 def _untrained_gru_source(directory: Path) -> PolicySource:
-    from pursuit.builders import make_critic, make_env, make_policy, signature
-    from pursuit.checkpoint import save_checkpoint
-    from pursuit.config import register_configs as register_train_configs
+    from test_export import save_untrained_checkpoint  # tests/ is on sys.path (pytest's rootdir)
+
     from pursuit.policies import checkpoint_source
 
-    register_train_configs()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        cfg = compose("config", overrides=["env.map=tiny", "logger=none", "model=gru", "model.gru_hidden=16",
-                                           "model.actor_cells=[16]"])
-    torch.manual_seed(0)
-    env = make_env(cfg, 1, training=False)
-    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
-    payload = {"iteration": 1, "frames": 32, "baseline": cfg.baseline.name, "seed": 0,
-               "config": OmegaConf.to_yaml(cfg, resolve=True), "compat": signature(cfg, env),
-               "policy": policy.state_dict(), "critic": critic.state_dict()}
-    return checkpoint_source(str(save_checkpoint(payload, directory, 1, periodic=False)))
+    path = save_untrained_checkpoint(directory, "model=gru", "model.gru_hidden=16", "model.actor_cells=[16]")
+    return checkpoint_source(str(path))
 
 
 @pytest.mark.parametrize("policy", ["apf_pn", "gru"])
