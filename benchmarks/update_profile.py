@@ -10,6 +10,11 @@ forward, backward, clipping, Adam) in two variants, alternating rounds in one pr
   critic's parameters as `TensorDictParams` and swaps them into the modules on every call;
 - `functional=False`: the modules keep their own parameters (no swap).
 
+`--compare optim` times the optimiser side instead, all with `functional=True`: torch's CPU
+defaults (Adam and `clip_grad_norm_` loop over the parameters one tensor at a time, since their
+`foreach` kernels default on only for GPUs), Adam `foreach=True`, Adam `fused=True`, and Adam
+`foreach=True` with `clip_grad_norm_(foreach=True)`.
+
 Then prints torch.profiler's top operators of the default variant, by self CPU time. No target:
 the figures tell which change of issue 16's list would pay.
 """
@@ -38,12 +43,21 @@ def build(cfg, functional: bool):
     return env, policy, loss
 
 
-def minibatch_step_s(loss, optim, buffer, n: int, max_grad_norm: float) -> float:
+# name -> (loss functional, Adam keywords, clip_grad_norm_ foreach)
+VARIANTS = {
+    "functional": {"functional=True": (True, {}, None), "functional=False": (False, {}, None)},
+    "optim": {"defaults": (True, {}, None), "adam foreach": (True, {"foreach": True}, None),
+              "adam fused": (True, {"fused": True}, None),
+              "adam+clip foreach": (True, {"foreach": True}, True)},
+}
+
+
+def minibatch_step_s(loss, optim, buffer, n: int, max_grad_norm: float, clip_foreach=None) -> float:
     start = time.perf_counter()
     for _ in range(n):
         vals = loss(buffer.sample())
         sum(vals[k] for k in LOSS_KEYS).backward()
-        torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+        torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm, foreach=clip_foreach)
         optim.step()
         optim.zero_grad()
     return (time.perf_counter() - start) / n
@@ -55,6 +69,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--minibatches", type=int, default=32, help="timed minibatch steps per round")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--compare", choices=sorted(VARIANTS), default="functional",
+                        help="what the timed variants differ in (module docstring)")
     parser.add_argument("overrides", nargs="*", help="pursuit-train overrides, e.g. train.num_envs=64")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -62,7 +78,7 @@ def main() -> None:
         cfg = compose("config", overrides=[f"baseline={args.baseline}", "logger=none", *args.overrides])
     frames = cfg.train.num_envs * cfg.train.rollout_steps
     variants = {}
-    for functional in (True, False):
+    for name, (functional, adam, clip_foreach) in VARIANTS[args.compare].items():
         env, policy, loss = build(cfg, functional)
         collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames,
                               auto_register_policy_transforms=False)
@@ -73,21 +89,24 @@ def main() -> None:
         buffer = ReplayBuffer(storage=LazyTensorStorage(frames), sampler=SamplerWithoutReplacement(),
                               batch_size=cfg.train.minibatch_size)
         buffer.extend(data.select(*train_keys_of(loss), strict=False).reshape(-1))
-        optim = torch.optim.Adam(loss.parameters(), cfg.train.lr)
-        minibatch_step_s(loss, optim, buffer, 2, cfg.train.max_grad_norm)  # warm-up
-        variants[f"functional={functional}"] = (loss, optim, buffer)
+        optim = torch.optim.Adam(loss.parameters(), cfg.train.lr, **adam)
+        minibatch_step_s(loss, optim, buffer, 2, cfg.train.max_grad_norm, clip_foreach)  # warm-up
+        variants[name] = (loss, optim, buffer, clip_foreach)
     threads = torch.get_num_threads()
     print(f"{args.baseline}: minibatch {cfg.train.minibatch_size} frames, {threads} thread(s)", flush=True)
     times = {name: [] for name in variants}
     for r in range(args.rounds):
-        for name, (loss, optim, buffer) in variants.items():
-            step_s = minibatch_step_s(loss, optim, buffer, args.minibatches, cfg.train.max_grad_norm)
+        for name, (loss, optim, buffer, clip_foreach) in variants.items():
+            step_s = minibatch_step_s(loss, optim, buffer, args.minibatches, cfg.train.max_grad_norm,
+                                      clip_foreach)
             times[name].append(step_s)
             print(f"round {r + 1}: {name}: {times[name][-1] * 1e3:.1f} ms per minibatch step", flush=True)
-    base, plain = (statistics.median(times[n]) for n in variants)
-    print(f"functional=False / functional=True, median: {plain / base:.2f}")
+    base_name, *others = variants
+    base = statistics.median(times[base_name])
+    for name in others:
+        print(f"{name} / {base_name}, median: {statistics.median(times[name]) / base:.2f}")
 
-    loss, optim, buffer = variants["functional=True"]
+    loss, optim, buffer, _ = variants[base_name]
     with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
         minibatch_step_s(loss, optim, buffer, 8, cfg.train.max_grad_norm)
     print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))

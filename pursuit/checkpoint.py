@@ -213,10 +213,16 @@ def restore_rng_state(state: dict, generators: dict[str, torch.Generator] | None
             generator.set_state(state["generators"][name])
 
 
+def generator_owners(env) -> dict:
+    """What may hold a ``torch.Generator`` in a transformed env, by the name that starts its path
+    in :func:`env_generators`: ``env`` (the base env) and ``transform<i>``."""
+    return {"env": env.base_env, **{f"transform{i}": t for i, t in enumerate(env.transform)}}
+
+
 def env_generators(env) -> dict[str, torch.Generator]:
-    """Every ``torch.Generator`` held by the base env or a transform, by attribute path."""
-    owners = {"env": env.base_env, **{f"transform{i}": t for i, t in enumerate(env.transform)}}
-    return {f"{name}.{attr}": value for name, owner in owners.items()
+    """Every ``torch.Generator`` held by the base env or a transform, by attribute path
+    ``<owner>.<attribute>`` (owners from :func:`generator_owners`)."""
+    return {f"{name}.{attr}": value for name, owner in generator_owners(env).items()
             for attr, value in vars(owner).items() if isinstance(value, torch.Generator)}
 
 

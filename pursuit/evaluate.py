@@ -153,9 +153,9 @@ def compacted(env: TransformedEnv, keep: torch.Tensor, rebuild: Callable[[int], 
             value = getattr(old, name)
             setattr(new, name, None if value is None else value[keep])
     fresh = ckpt.env_generators(smaller)
-    owners = {"env": smaller.base_env, **{f"transform{i}": t for i, t in enumerate(smaller.transform)}}
+    owners = ckpt.generator_owners(smaller)
     for path, generator in ckpt.env_generators(env).items():
-        owner_name, attr = path.split(".")  # the names of ckpt.env_generators
+        owner_name, attr = path.split(".")  # "<owner>.<attribute>", as ckpt.env_generators names them
         owner = owners[owner_name]
         if path not in fresh:  # created lazily on first use (ObservationNoise)
             vars(owner)[attr] = torch.Generator(device=generator.device)

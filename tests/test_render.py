@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from pursuit.config import CONF_DIR as PURSUIT_CONF_DIR
 from pursuit.curves import CurvesError, moving_average, plot_training_curves, read_run, stage_changes
@@ -152,26 +151,12 @@ def test_render_cli_writes_every_artefact_and_logs_them(tmp_path):
     assert {"render/trajectory", "render/z", "render/episode"} <= media, media
 
 
-def save_untrained_checkpoint(directory: Path) -> Path:
-    from pursuit.builders import make_critic, make_env, make_policy, signature
-    from pursuit.checkpoint import save_checkpoint
-    from pursuit.config import register_configs
-
-    register_configs()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
-        cfg = compose("config", overrides=["env.map=tiny", "logger=none", "model.actor_cells=[16]"])
-    env = make_env(cfg, 1, training=False)
-    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
-    payload = {"iteration": 1, "frames": 32, "baseline": cfg.baseline.name, "seed": 0,
-               "config": OmegaConf.to_yaml(cfg, resolve=True), "compat": signature(cfg, env),
-               "policy": policy.state_dict(), "critic": critic.state_dict()}
-    return save_checkpoint(payload, directory / "checkpoints", 1, periodic=False)
-
-
 def test_render_from_a_checkpoint(tmp_path):
+    from test_export import save_untrained_checkpoint  # tests/ is on sys.path (pytest's rootdir)
+
     from pursuit.render_app import render_episode_artifacts
 
-    save_untrained_checkpoint(tmp_path / "run")
+    save_untrained_checkpoint(tmp_path / "run", "model.actor_cells=[16]")
     paths = render_episode_artifacts(str(tmp_path / "run"), tmp_path / "out", seed=1, stage=1,
                                      env_overrides={"max_steps": 30}, video=("gif",), max_frames=8)
     assert set(paths) == {"trajectory_3d", "z_slices", "gif", "record"}
