@@ -99,6 +99,7 @@ def run(cfg, run_dir: Path) -> dict:
             source, cfg.suite, run_dir, episodes=cfg.episodes, seeds=cfg.seeds,
             env_overrides=OmegaConf.to_container(cfg.env), deterministic=cfg.deterministic,
             device=cfg.device, seed_offset=cfg.seed_offset, tracker=tracker, compact=cfg.compact,
+            pack=cfg.pack,
             stats={"n_boot": cfg.stats.n_boot, "confidence": cfg.stats.confidence, "ci": cfg.stats.ci,
                    "ddof": cfg.stats.std_ddof, "rng_seed": cfg.stats.rng_seed},
         )  # fmt: skip

@@ -99,6 +99,10 @@ class EvalAppConfig:
     # the same episodes' distribution at a fraction of the steps; false steps the whole batch
     # until its longest episode ends.
     compact: bool = True
+    # Play the settings of a speed, yaw, noise or delay sweep side by side in one batch
+    # (pursuit.eval_packing): the 3,000-step tail paid once per sweep, not once per setting; every
+    # setting starts from the same episodes. false runs one setting at a time.
+    pack: bool = True
     env: Any = field(default_factory=EnvOverrides)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     stats: StatsConfig = field(default_factory=StatsConfig)

@@ -31,6 +31,7 @@ from pursuit import checkpoint as ckpt
 from pursuit import metrics
 from pursuit.env.keys import AGENT_INFO, REWARD
 from pursuit.eval_config import EvalConfigError, Setting, resolve_counts, suite_settings
+from pursuit.eval_packing import apply_packing, can_pack, packed_setting, setting_values, split_outcome
 from pursuit.policies import PolicySource
 
 EnvFactory = Callable[[DictConfig, Setting, int], EnvBase]
@@ -148,6 +149,9 @@ def compacted(env: TransformedEnv, keep: torch.Tensor, rebuild: Callable[[int], 
         "game": {k: v[keep] for k, v in state["game"].items()},
         "last_obs": state["last_obs"][keep], "last_critic_state": state["last_critic_state"][keep],
     })
+    params = env.base_env.sub_env_params  # a packed sweep's per-sub-env speed or yaw cap
+    if params:
+        smaller.base_env.set_sub_env_params(**{k: v[keep] for k, v in params.items()})
     for old, new in zip(env.transform, smaller.transform, strict=True):
         for name in getattr(old, "per_env_buffers", ()):
             value = getattr(old, name)
@@ -233,10 +237,14 @@ def evaluate_suite(
     tracker=None,
     log: Callable[[str], None] = print,
     compact: bool = True,
+    pack: bool | None = None,
 ) -> dict[str, dict]:
     """Evaluate `source` on every setting of `suite`; skip settings already written in `out_dir`.
 
-    `tracker`, when given, has `log_setting(name, summary, table)` (see `pursuit.eval_app.Tracker`).
+    `pack`: play the settings of a sweep side by side in one batch (`pursuit.eval_packing`); None
+    packs when this function builds the envs itself (no `env_factory`), whose envs take per-sub-env
+    values. `tracker`, when given, has `log_setting(name, summary, table)` (see
+    `pursuit.eval_app.Tracker`).
     """
     num_episodes, seed_list = resolve_counts(suite, episodes, seeds)
     if suite.profile is not None and suite.profile != source.profile:
@@ -247,19 +255,70 @@ def evaluate_suite(
     settings = suite_settings(suite)
     out_dir = Path(out_dir)
     stats = dict(stats or {})
+    pack = (env_factory is None) if pack is None else bool(pack)
+    pack = pack and can_pack(suite.parameter, settings, env_overrides)
     meta = {
         "method": source.method, "suite": suite.name, "parameter": suite.parameter,
         "stage": int(suite.stage), "map": str(suite.map),
         "settings": [s.name for s in settings], "episodes": num_episodes, "seeds": seed_list,
         "deterministic": deterministic, "seed_offset": seed_offset, "profile": source.profile,
         "env_overrides": {k: v for k, v in (env_overrides or {}).items() if v is not None},
-        "source": source.meta,
+        "source": source.meta, "packed": pack,
     }  # fmt: skip
     _check_resume(out_dir, meta)
     if env_factory is None:
 
         def env_factory(env_cfg, setting, n):
             return make_eval_env(source.config, env_cfg, setting, n, device=device)
+
+    def play(env, policy, env_cfg, setting, seed):
+        _reseed(env, seed_offset + seed)
+        # Compaction rebuilds the env, so it needs one whose running episodes it can move.
+        rebuild = None
+        if compact and hasattr(getattr(env, "base_env", None), "episode_state"):
+            def rebuild(n):
+                return env_factory(env_cfg, setting, n)
+        start = time.perf_counter()
+        outcome = run_episodes(env, policy, int(env_cfg.max_steps), deterministic=deterministic,
+                               rebuild=rebuild)
+        return outcome, time.perf_counter() - start
+
+    def write_seed(outcome, setting, seed, elapsed, note=""):
+        dt = float(setting_env_config(source.env_config, setting, env_overrides).dt)
+        table = episode_table(
+            outcome, method=source.method, suite=suite.name, setting=setting, seed=seed, dt=dt
+        )
+        metrics.write_csv(table, out_dir / "settings" / setting.name / f"seed_{seed}.csv")
+        log(
+            f"[{setting.name}] seed {seed}: success {table['success'].mean():.3f}, collision "
+            f"{table['collision'].mean():.3f}, {len(table['seed']) / elapsed:.1f} episodes/s{note}"
+        )
+        return table
+
+    def missing(setting, seed):
+        d = out_dir / "settings" / setting.name
+        done = (d / "episodes.csv").is_file() and (d / "summary.json").is_file()
+        return not done and not (d / f"seed_{seed}.csv").is_file()
+
+    if pack:  # every seed's missing settings in one batch; the loop below then reads their files
+        for seed in seed_list:
+            todo = [s for s in settings if missing(s, seed)]
+            if len(todo) < 2:
+                continue
+            packed = packed_setting(todo)
+            cfgs = [setting_env_config(source.env_config, s, env_overrides) for s in todo]
+            packed_cfg = setting_env_config(source.env_config, packed, env_overrides)
+            env = env_factory(packed_cfg, packed, len(todo) * num_episodes)
+            try:
+                apply_packing(env, suite.parameter, setting_values(suite.parameter, todo, cfgs), num_episodes)
+                policy = source.make_policy(env, packed_cfg)
+                outcome, elapsed = play(env, policy, packed_cfg, packed, seed)
+            finally:
+                env.close()
+            for setting, part in zip(todo, split_outcome(outcome, len(todo), num_episodes), strict=True):
+                (out_dir / "settings" / setting.name).mkdir(parents=True, exist_ok=True)
+                note = f" (packed with {len(todo) - 1} more)"
+                write_seed(part, setting, seed, elapsed / len(todo), note=note)
 
     summaries: dict[str, dict] = {}
     tables = []
@@ -279,34 +338,12 @@ def evaluate_suite(
             if seed_file.is_file():
                 seed_tables.append(metrics.read_csv(seed_file))
                 continue
-            if env is None:
+            if env is None:  # one env per setting, reseeded for each seed
                 env = env_factory(env_cfg, setting, num_episodes)
                 policy = source.make_policy(env, env_cfg)
-            _reseed(env, seed_offset + seed)
-            start = time.perf_counter()
-            # Compaction rebuilds the env, so it needs one whose running episodes it can move.
-            movable = compact and hasattr(getattr(env, "base_env", None), "episode_state")
-            rebuild = None
-            if movable:
-                def rebuild(n, env_cfg=env_cfg, setting=setting):
-                    return env_factory(env_cfg, setting, n)
-            outcome = run_episodes(env, policy, int(env_cfg.max_steps), deterministic=deterministic,
-                                   rebuild=rebuild)
-            elapsed = time.perf_counter() - start
-            table = episode_table(
-                outcome,
-                method=source.method,
-                suite=suite.name,
-                setting=setting,
-                seed=seed,
-                dt=float(env_cfg.dt),
-            )
-            metrics.write_csv(table, seed_file)
-            seed_tables.append(table)
-            log(
-                f"[{setting.name}] seed {seed}: success {table['success'].mean():.3f}, collision "
-                f"{table['collision'].mean():.3f}, {num_episodes / elapsed:.1f} episodes/s"
-            )
+            setting_dir.mkdir(parents=True, exist_ok=True)
+            outcome, elapsed = play(env, policy, env_cfg, setting, seed)
+            seed_tables.append(write_seed(outcome, setting, seed, elapsed))
         if env is not None:
             env.close()
         table = metrics.concat_tables(seed_tables)

@@ -59,13 +59,13 @@ def unit(v: torch.Tensor, eps: float = 1e-9) -> torch.Tensor:
     return torch.where(n > eps, v / n.clamp(min=eps), torch.zeros_like(v))
 
 
-def commanded_velocity(action: torch.Tensor, max_speed: torch.Tensor, yaw_rate_max: float):
+def commanded_velocity(action: torch.Tensor, max_speed: torch.Tensor, yaw_rate_max):
     """Scale a policy action in [-1, 1]^4 to the body-frame command (v [..., 3], yaw rate [...])."""
     a = action.clamp(-1.0, 1.0)
     return a[..., :3] * max_speed, a[..., 3] * yaw_rate_max
 
 
-def pursuer_kinematics(pos, yaw, action, alive, max_speed, yaw_rate_max: float, dt: float):
+def pursuer_kinematics(pos, yaw, action, alive, max_speed, yaw_rate_max, dt: float):
     """One step of p' = p + dt R_z(yaw) v, yaw' = yaw + dt yaw_rate. Pursuers not alive stay frozen.
 
     Returns (new_pos, new_yaw, world velocity, yaw rate)."""
@@ -135,8 +135,10 @@ def capture_flags(pos, evader_pos, alive, capture_radius: float):
 
 
 # ----- evader ---------------------------------------------------------------------------------
+# ``speed`` (and the pursuers' ``yaw_rate_max``) is a float, or a tensor [E, 1] when each sub-env has
+# its own (`Game.set_sub_env_params`); the arithmetic broadcasts either way.
 def evader_repulsive(
-    evader_pos, pursuer_pos, sensed, heading, push, noise, *, speed: float, wander_noise: float = 0.2
+    evader_pos, pursuer_pos, sensed, heading, push, noise, *, speed, wander_noise: float = 0.2
 ):
     """SPEC §2 `repulsive`: flee the sensed pursuers (each weighted by 1 / distance), add the
     obstacle repulsion ``push`` [E, 3] (see `MapTables.push_at`), wander when nothing is sensed.
@@ -151,13 +153,13 @@ def evader_repulsive(
     return speed * unit(desired), heading
 
 
-def evader_random(heading, noise, *, speed: float, turn_noise: float = 0.6):
+def evader_random(heading, noise, *, speed, turn_noise: float = 0.6):
     """SPEC §2 `random`: a random walk of the heading at constant speed."""
     heading = unit(heading + turn_noise * noise)
     return speed * heading, heading
 
 
-def evader_geodesic(tables: MapTables, planner, evader_pos, pursuer_pos, alive, *, speed: float, dt: float):
+def evader_geodesic(tables: MapTables, planner, evader_pos, pursuer_pos, alive, *, speed, dt: float):
     """SPEC §2 `geodesic`: head for the neighbouring free cell (or stay in the current one) that
     maximises the smallest geodesic distance to the alive pursuers."""
     offsets = _stay_or_step(evader_pos.device)

@@ -25,6 +25,7 @@ from pursuit.env.tables import MapTables
 NEVER_SEEN = 1 << 30  # since_seen of a pursuer that has no sighting yet
 SPAWN_TRIES = 32  # evader spawn candidates drawn per sub-env (batched rejection sampling)
 _NULL = contextlib.nullcontext()
+SUB_ENV_PARAMS = ("evader_speed", "yaw_rate_max")  # game parameters a sub-env may hold its own value of
 
 
 class Game:
@@ -52,19 +53,37 @@ class Game:
         # Flat lookup of the clear spawn voxels, for the capped evader spawn.
         self._spawn_grid = torch.zeros(math.prod(tables.shape), dtype=torch.bool, device=self.device)
         self._spawn_grid[tables.flat_voxel(tables.voxel_centre(tables.spawn_voxels))[0]] = True
+        # Per-sub-env values of the swept game parameters (set_sub_env_params), None: the config's.
+        self.sub_env_params: dict[str, torch.Tensor] = {}
         self.set_stage(cfg.stage)
 
     def set_stage(self, stage: int) -> None:
         self.cfg.stage = stage
         self.evader_speed, self.capture_radius, self.gate_tau = self.cfg.stage_values()
+        self.yaw_rate_max = self.cfg.yaw_rate_max
+        # [E, 1] where a sub-env has its own value: it broadcasts over agents and xyz alike.
+        for name, value in self.sub_env_params.items():
+            setattr(self, name, value.unsqueeze(-1))
         self.scales = ObsScales(
             max_speed=self.max_speed,
-            yaw_rate_max=self.cfg.yaw_rate_max,
+            yaw_rate_max=self.yaw_rate_max,
             dt=self.cfg.dt,
             memory_horizon=self.cfg.memory_horizon,
             slot_radius=self.capture_radius,
             extent=self.tables.extent,
         )
+
+    def set_sub_env_params(self, **values: torch.Tensor | None) -> None:
+        """Give each sub-env its own evader speed and/or yaw-rate cap (float [E]; None drops the
+        override), so the settings of a sweep can share one batch (evaluation's packing)."""
+        for name, value in values.items():
+            if name not in SUB_ENV_PARAMS:
+                raise EnvConfigError(f"no per-sub-env game parameter {name!r}; use one of {SUB_ENV_PARAMS}")
+            if value is None:
+                self.sub_env_params.pop(name, None)
+            else:
+                self.sub_env_params[name] = torch.as_tensor(value, dtype=torch.float32, device=self.device)
+        self.set_stage(self.cfg.stage)
 
     def _phase(self, name):
         return self.timer.phase(name) if self.timer is not None else _NULL
@@ -230,7 +249,7 @@ class Game:
         action = action.nan_to_num(nan=0.0, posinf=1.0, neginf=-1.0)
         with self._phase("dynamics"):
             pos, yaw, vel, yaw_rate = dyn.pursuer_kinematics(
-                s.pos, s.yaw, action, alive0, self.max_speed, cfg.yaw_rate_max, cfg.dt
+                s.pos, s.yaw, action, alive0, self.max_speed, self.yaw_rate_max, cfg.dt
             )
             acc = (vel - s.vel) / cfg.dt
         ev_vel_wanted, heading = self._evader_velocity(s, gen)

@@ -27,7 +27,7 @@ TWO_PI = 2.0 * math.pi
 @dataclass(frozen=True)
 class ObsScales:
     max_speed: torch.Tensor  # [3] body-frame speed bounds
-    yaw_rate_max: float
+    yaw_rate_max: float | torch.Tensor  # a float, or [E, 1] per sub-env
     dt: float
     memory_horizon: int
     slot_radius: float  # m: encirclement slot points lie this far from the evader estimate

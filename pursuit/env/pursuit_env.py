@@ -11,7 +11,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from pursuit.env.config import EnvConfig, resolve_env_config
+from pursuit.env.config import EnvConfig, EnvConfigError, resolve_env_config
 from pursuit.env.game import Game
 from pursuit.env.keys import ACTION, OBS, REWARD, STATE
 from pursuit.env.layout import OBS_DIM, STATE_DIM
@@ -115,6 +115,7 @@ class PursuitEnv(EnvBase):
         self._last_obs: torch.Tensor | None = None
         self._last_critic_state: torch.Tensor | None = None
         self._events: dict | None = None
+        self.spawn_block: int | None = None  # repeat_spawns
         self._make_specs()
 
     # ----- public helpers -------------------------------------------------------------------
@@ -129,6 +130,29 @@ class PursuitEnv(EnvBase):
         if stage not in STAGES:
             raise EnvConfigError(f"stage must be one of {sorted(STAGES)}, got {stage}")
         self.game.set_stage(stage)
+
+    def set_sub_env_params(self, **values) -> None:
+        """Per-sub-env evader speed and/or yaw-rate cap (float [num_envs] each; None restores the
+        config's): the settings of a sweep share one batch this way (`pursuit.evaluate`, packing).
+        Kept across `set_stage`; not part of :meth:`episode_state`."""
+        for name, value in values.items():
+            shape = None if value is None else tuple(torch.as_tensor(value).shape)
+            if shape is not None and shape != (self.num_envs,):
+                raise EnvConfigError(f"{name} per sub-env needs shape ({self.num_envs},), got {shape}")
+        self.game.set_sub_env_params(**values)
+
+    def repeat_spawns(self, block: int | None) -> None:
+        """A full reset draws ``block`` episodes and repeats them, block after block, over the
+        sub-envs (None: one draw per sub-env). Evaluation packs the settings of a sweep this way, so
+        that every setting starts from the same episodes, as when each ran alone from one seed."""
+        if block is not None and (block <= 0 or self.num_envs % block):
+            raise EnvConfigError(f"repeat_spawns needs a divisor of {self.num_envs} sub-envs, got {block}")
+        self.spawn_block = block
+
+    @property
+    def sub_env_params(self) -> dict[str, torch.Tensor]:
+        """The per-sub-env game parameters set by :meth:`set_sub_env_params` (name -> [num_envs])."""
+        return dict(self.game.sub_env_params)
 
     def episode_state(self) -> dict[str, torch.Tensor]:
         """The running episodes as plain tensors (a checkpoint stores them, so a resume continues
@@ -246,7 +270,10 @@ class PursuitEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.num_envs)
         if self._state is None or mask is None or bool(mask.all()):
-            self._state = self.game.spawn(self.num_envs, self._rng)
+            block = self.spawn_block or self.num_envs
+            self._state = self.game.spawn(block, self._rng)
+            if block != self.num_envs:  # blocks of the same episodes (see repeat_spawns)
+                self._state = self._state[torch.arange(self.num_envs, device=self.device) % block]
             obs, critic_state = self.game.observe(self._state)
             out = self._output(obs, critic_state, None, self._state)
         elif not bool(mask.any()):

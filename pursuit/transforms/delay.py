@@ -32,7 +32,7 @@ class ActionDelay(Transform):
     """
 
     # Buffers with one row per sub-env (dim 0): what evaluation's compaction slices.
-    per_env_buffers = ("ring", "head")
+    per_env_buffers = ("ring", "head", "delay_rows")
 
     def __init__(self, steps: int, action_key=ACTION_KEY):
         if isinstance(steps, bool) or int(steps) != steps or int(steps) < 0:
@@ -42,6 +42,26 @@ class ActionDelay(Transform):
         self.action_key = action_key
         self.register_buffer("ring", None, persistent=False)  # [N, k, *A] the k most recent chosen actions
         self.register_buffer("head", None, persistent=False)  # long [N], the slot read then written next
+        # long [N]: each sub-env's own delay in 0..steps (set_sub_env_delay), None: `steps` for all.
+        self.register_buffer("delay_rows", None, persistent=False)
+
+    def set_sub_env_delay(self, delay_rows: torch.Tensor | None) -> None:
+        """Give each sub-env its own delay (long [E], each in 0..`steps`; None: `steps` for all), so
+        the settings of a delay sweep share one batch (`pursuit.evaluate`, packing). The ring keeps
+        `steps` actions for every sub-env; a sub-env with delay d reads the one chosen d steps ago."""
+        if delay_rows is not None:
+            delay_rows = torch.as_tensor(delay_rows)
+            if (
+                delay_rows.ndim != 1
+                or delay_rows.is_floating_point()
+                or not bool(((delay_rows >= 0) & (delay_rows <= self.steps)).all())
+            ):
+                raise TransformConfigError(
+                    f"per-sub-env delays must be a 1-D integer tensor in 0..{self.steps} (the transform's "
+                    f"steps), got {delay_rows.tolist()[:8]}"
+                )
+            delay_rows = delay_rows.long()
+        self.delay_rows = delay_rows
 
     def _ring_for(self, flat_action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         n, shape = flat_action.shape[0], flat_action.shape[1:]
@@ -69,9 +89,24 @@ class ActionDelay(Transform):
         flat = action.reshape(n, *action.shape[len(batch_shape) :])
         ring, head = self._ring_for(flat)
         stepping = rows_mask(tensordict.get(PARTIAL_STEP_KEY, None), batch_shape, flat.device).reshape(n)
-        slot = head.view(n, 1, *([1] * (flat.ndim - 1))).expand(n, 1, *flat.shape[1:])
-        applied = ring.gather(1, slot).squeeze(1)
-        written = torch.where(stepping.view(n, *([1] * (flat.ndim - 1))), flat, applied)
+        per_row = [1] * (flat.ndim - 1)
+        slot = head.view(n, 1, *per_row).expand(n, 1, *flat.shape[1:])
+        if self.delay_rows is None:
+            applied = ring.gather(1, slot).squeeze(1)  # the oldest: chosen `steps` steps ago
+            kept = applied
+        else:
+            delay = self.delay_rows.to(flat.device)
+            if delay.shape[0] != n:
+                raise TransformConfigError(
+                    f"ActionDelay holds {delay.shape[0]} per-sub-env delays for a batch of {n}; "
+                    "set_sub_env_delay again after resizing the env"
+                )
+            # The action chosen d steps ago sits d slots behind the write head (d = steps: the head).
+            read = ((head - delay) % self.steps).view(n, 1, *per_row).expand(n, 1, *flat.shape[1:])
+            kept = ring.gather(1, slot).squeeze(1)
+            applied = torch.where((delay == 0).view(n, *per_row), flat, ring.gather(1, read).squeeze(1))
+        # A sub-env that does not step keeps its ring (writes back what the head held).
+        written = torch.where(stepping.view(n, *per_row), flat, kept)
         ring.scatter_(1, slot, written.unsqueeze(1))
         self.head = torch.where(stepping, (head + 1) % self.steps, head)
         tensordict.set(self.action_key, applied.reshape(action.shape))

@@ -137,8 +137,26 @@ class ObservationNoise(ChannelTransform):
         self.register_buffer("noised_channels", torch.tensor(noised, dtype=torch.long), persistent=False)
         self.register_buffer("source_channels", torch.empty(0, dtype=torch.long), persistent=False)
         self.register_buffer("noised_positions", torch.empty(0, dtype=torch.bool), persistent=False)
+        # float [sub-env]: each sub-env's own sigma (set_sub_env_sigma), None: `sigma` for all.
+        self.register_buffer("sigma_rows", None, persistent=False)
         self.__dict__["_index_for"] = None
         self.reseed(seed)
+
+    # Buffers with one row per sub-env (dim 0): what evaluation's compaction slices.
+    per_env_buffers = ("sigma_rows",)
+
+    def set_sub_env_sigma(self, sigma_rows: torch.Tensor | None) -> None:
+        """Give each sub-env its own sigma (float [E], each in [0, `sigma`]; None: `sigma` for all), so the
+        settings of a noise sweep share one batch (`pursuit.evaluate`, packing). A row at 0 is
+        left exactly as it came."""
+        if sigma_rows is not None:
+            sigma_rows = torch.as_tensor(sigma_rows, dtype=torch.float32)
+            if sigma_rows.ndim != 1 or not bool(((sigma_rows >= 0) & (sigma_rows <= self.sigma)).all()):
+                raise TransformConfigError(
+                    f"per-sub-env noise sigmas must be a 1-D tensor in [0, {self.sigma}] (the transform's "
+                    f"sigma), got {sigma_rows.tolist()[:8]}"
+                )
+        self.sigma_rows = sigma_rows
 
     def reseed(self, seed: int | None = None) -> None:
         """Restart the noise stream from ``seed`` (default: the current seed)."""
@@ -183,7 +201,16 @@ class ObservationNoise(ChannelTransform):
         withheld = self.preceding_withheld(observation)
         if withheld is not None:
             apply = apply & ~withheld
-        return torch.where(apply, observation + self.sigma * draws.index_select(-1, source), observation)
+        sigma = self.sigma
+        if self.sigma_rows is not None:
+            rows = self.sigma_rows.to(device=observation.device, dtype=observation.dtype)
+            if observation.shape[0] != rows.shape[0]:
+                raise TransformConfigError(
+                    f"ObservationNoise holds {rows.shape[0]} per-sub-env sigmas for a batch of "
+                    f"{observation.shape[0]}; set_sub_env_sigma again after resizing the env"
+                )
+            sigma = rows.view(-1, *([1] * (observation.ndim - 1)))
+        return torch.where(apply, observation + sigma * draws.index_select(-1, source), observation)
 
     def transform_observation_spec(self, observation_spec):
         key = self.observation_key
