@@ -10,6 +10,9 @@ RUNS are evaluation run dirs or any dirs above them (a Hydra multirun dir): ever
     summary.json       the recomputed per-(suite, method, setting) summaries
     marl_eval.json     the raw per-episode data in InstaDeep marl-eval's format
 
+`--archive DIR` also copies each run's episode tables and summaries to DIR (results/ holds the
+project's results of record this way).
+
 Seeds, project choice: when a (suite, method) has one run, its evaluation seeds are the units of
 mean ± std; when it has several runs (training seeds of one baseline), each run is one unit.
 """
@@ -95,6 +98,35 @@ def gather(runs: list[Run], **stats) -> dict[str, dict[str, dict]]:
             "frames": [r.meta.get("source", {}).get("frames") for r in group],
         }  # fmt: skip
     return out
+
+
+def archive_runs(runs: list[Run], dest: str | Path) -> list[Path]:
+    """Copy what a report reads of each run (eval_meta.json, the summaries, each finished setting's
+    episodes.csv) to ``dest/<method>_<suite>[_s<train seed>]``: a few hundred KB per sweep, enough to
+    rebuild the report anywhere (`pursuit-report DEST`). An existing folder of that name is replaced."""
+    import shutil
+
+    dest = Path(dest)
+    written = []
+    for run in runs:
+        seed = run.meta.get("source", {}).get("train_seed")
+        name = f"{run.meta['method']}_{run.meta['suite']}" + ("" if seed is None else f"_s{seed}")
+        target = dest / name
+        if target in written:
+            raise ReportError(f"two runs would be archived as {target}; archive them in two calls")
+        tmp = target.with_name(target.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        files = ["eval_meta.json", "summary.json"] + [
+            f"settings/{s}/{f}" for s in run.tables for f in ("episodes.csv", "summary.json")
+        ]
+        for rel in files:
+            if (run.path / rel).is_file():
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(run.path / rel, tmp / rel)
+        shutil.rmtree(target, ignore_errors=True)
+        tmp.replace(target)
+        written.append(target)
+    return written
 
 
 @dataclass
@@ -189,6 +221,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-episodes", action="store_true", help="skip the rendered episode per method")
     parser.add_argument("--episode-map", default="stage5", help="map of the rendered episodes")
     parser.add_argument("--episode-steps", type=int, default=None, help="cap on a rendered episode's steps")
+    parser.add_argument(
+        "--archive", default=None, metavar="DIR", help="also copy each run's episode tables to DIR/<run>"
+    )
     args = parser.parse_args(argv)
     episodes = None
     if not args.no_episodes:
@@ -198,10 +233,13 @@ def main(argv: list[str] | None = None) -> int:
         report = write_report(
             args.runs, args.out, n_boot=args.n_boot, ci=args.ci, tracker=args.tracker, episodes=episodes
         )
+        archived = archive_runs(find_runs(args.runs), args.archive) if args.archive else []
     except (ReportError, metrics.EpisodeTableError) as err:
         print(f"pursuit-report: {err}", file=sys.stderr)
         return 2
     print(f"wrote {report.markdown} ({len(report.plots)} plots) and {report.marl_eval}")
+    if archived:
+        print(f"archived {len(archived)} runs in {args.archive}")
     return 0
 
 

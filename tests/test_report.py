@@ -155,3 +155,28 @@ def test_main_heading_names_a_stage_other_than_five(tmp_path):
     text = write_report([tmp_path / "runs"], tmp_path / "report", n_boot=50).markdown.read_text()
     assert "## Main benchmark (stage 1)" in text and "reference only" in text
     assert "## Main benchmark (Stage 5)" not in text
+
+
+def test_an_archive_rebuilds_the_same_report_and_refuses_a_name_clash(tmp_path, capsys):
+    for train_seed in (0, 1):
+        job = tmp_path / "runs" / str(train_seed)
+        write_run(job, "ours_lite", train_seed, "speed")
+        meta = json.loads((job / "eval_meta.json").read_text())
+        meta["source"]["train_seed"] = train_seed
+        (job / "eval_meta.json").write_text(json.dumps(meta))
+    args = ["--n-boot", "50", "--no-episodes"]
+    assert (
+        main([str(tmp_path / "runs"), "--out", str(tmp_path / "r1"), "--archive", str(tmp_path / "a"), *args])
+        == 0
+    )
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["ours_lite_speed_s0", "ours_lite_speed_s1"]
+    assert main([str(tmp_path / "a"), "--out", str(tmp_path / "r2"), *args]) == 0
+    first, second = ((tmp_path / r / "summary.json").read_text() for r in ("r1", "r2"))
+    assert first == second and "evader_speed=7.0" in first
+    write_run(tmp_path / "more" / "0", "ours_lite", 0, "speed")
+    write_run(tmp_path / "more" / "1", "ours_lite", 1, "speed")  # no train seed: both ours_lite_speed
+    assert (
+        main([str(tmp_path / "more"), "--out", str(tmp_path / "r3"), "--archive", str(tmp_path / "b"), *args])
+        == 2
+    )
+    assert "two runs would be archived as" in capsys.readouterr().err
