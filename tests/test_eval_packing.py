@@ -20,10 +20,9 @@ from pursuit.transforms._channels import TransformConfigError
 TINY = {"map": "tiny", "stage": 1, "max_steps": 160, "evader_policy": "geodesic"}
 
 
-@pytest.mark.parametrize(
-    "suite, sweep",
-    [("speed", "[2.0,4.0,6.0]"), ("yaw", "[0.8,0.5,0.3]"), ("delay", "[0,1,3]")],
-)
+# A game parameter and a transform buffer; the yaw cap takes the speed's path (and is checked against
+# the config's below), the noise sigma the delay's (and is checked against a lone transform below).
+@pytest.mark.parametrize("suite, sweep", [("speed", "[2.0,4.0,6.0]"), ("delay", "[0,1,3]")])
 def test_a_packed_sweep_plays_each_setting_as_it_plays_alone(tmp_path, monkeypatch, suite, sweep):
     import pursuit.evaluate as evaluate
 
