@@ -61,7 +61,8 @@ def grids(tmp_path_factory):
             scripted = [] if SCRIPTED[launcher] else ["--no-scripted"]
             suites_arg = f"--suites={','.join(suites)}"
             assert run_paper("eval", *common, suites_arg, *scripted, *TINY_EVAL, *extra) == 0
-            assert run_paper("report", launcher, "--root", root, "--n-boot", "50") == 0
+            # No rendered episodes: a Stage-5 episode per method is the costliest part and tested elsewhere.
+            assert run_paper("report", launcher, "--root", root, "--n-boot", "50", "--no-episodes") == 0
             roots[launcher] = root
     return roots
 
