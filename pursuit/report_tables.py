@@ -100,6 +100,9 @@ def sweep_x(value: str) -> float:
 def _fmt(stat: dict | None, digits: int) -> str:
     if stat is None or stat["mean"] is None:
         return "n/a"
+    if len(stat.get("per_unit") or ()) == 1 and stat.get("ci_low") is not None:
+        # One unit (one run, one evaluation seed) has no spread to show: its bootstrap CI instead.
+        return f"{stat['mean']:.{digits}f} {_ci(stat, digits)}"
     std = 0.0 if stat["std"] is None else stat["std"]
     return f"{stat['mean']:.{digits}f} ± {std:.{digits}f}"
 

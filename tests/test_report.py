@@ -180,3 +180,12 @@ def test_an_archive_rebuilds_the_same_report_and_refuses_a_name_clash(tmp_path, 
         == 2
     )
     assert "two runs would be archived as" in capsys.readouterr().err
+
+
+def test_a_single_unit_shows_its_interval_not_a_zero_spread():
+    from pursuit.report_tables import _fmt
+
+    one = {"mean": 0.83, "std": 0.0, "ci_low": 0.78, "ci_high": 0.875, "per_unit": [0.83]}
+    assert _fmt(one, 3) == "0.830 [0.780, 0.875]"
+    two = {"mean": 0.8, "std": 0.05, "ci_low": 0.7, "ci_high": 0.9, "per_unit": [0.75, 0.85]}
+    assert _fmt(two, 3) == "0.800 ± 0.050"
