@@ -283,8 +283,7 @@ def evaluate_suite(
                                rebuild=rebuild)
         return outcome, time.perf_counter() - start
 
-    def write_seed(outcome, setting, seed, elapsed, note=""):
-        dt = float(setting_env_config(source.env_config, setting, env_overrides).dt)
+    def write_seed(outcome, setting, seed, elapsed, dt, note=""):  # write_csv makes the folder
         table = episode_table(
             outcome, method=source.method, suite=suite.name, setting=setting, seed=seed, dt=dt
         )
@@ -315,10 +314,10 @@ def evaluate_suite(
                 outcome, elapsed = play(env, policy, packed_cfg, packed, seed)
             finally:
                 env.close()
-            for setting, part in zip(todo, split_outcome(outcome, len(todo), num_episodes), strict=True):
-                (out_dir / "settings" / setting.name).mkdir(parents=True, exist_ok=True)
+            parts = split_outcome(outcome, len(todo), num_episodes)
+            for setting, cfg, part in zip(todo, cfgs, parts, strict=True):
                 note = f" (packed with {len(todo) - 1} more)"
-                write_seed(part, setting, seed, elapsed / len(todo), note=note)
+                write_seed(part, setting, seed, elapsed / len(todo), float(cfg.dt), note=note)
 
     summaries: dict[str, dict] = {}
     tables = []
@@ -341,9 +340,8 @@ def evaluate_suite(
             if env is None:  # one env per setting, reseeded for each seed
                 env = env_factory(env_cfg, setting, num_episodes)
                 policy = source.make_policy(env, env_cfg)
-            setting_dir.mkdir(parents=True, exist_ok=True)
             outcome, elapsed = play(env, policy, env_cfg, setting, seed)
-            seed_tables.append(write_seed(outcome, setting, seed, elapsed))
+            seed_tables.append(write_seed(outcome, setting, seed, elapsed, float(env_cfg.dt)))
         if env is not None:
             env.close()
         table = metrics.concat_tables(seed_tables)
