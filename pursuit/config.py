@@ -38,7 +38,7 @@ class ConfigError(ValueError):
 
 
 # Baselines whose conf/baseline file exists for pursuit-eval, with no learned part (SPEC §8).
-SCRIPTED_BASELINES = ("apf_pn",)
+SCRIPTED_BASELINES = ("apf_pn", "guidance")
 
 
 @dataclass

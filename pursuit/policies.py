@@ -34,7 +34,7 @@ class PolicySource:
         return self.config.env
 
 
-SCRIPTED = ("apf_pn", "random")
+SCRIPTED = ("apf_pn", "guidance", "random")
 
 
 class RandomPolicy:
@@ -73,6 +73,18 @@ def scripted_source(name: str) -> PolicySource:
             scripted_config("apf_pn"),
             lambda env, env_cfg: make_apf_pn_policy(env_cfg),
             {"baseline": "apf_pn"},
+        )
+    if name == "guidance":
+        from pursuit.baselines.guidance import PROFILE, make_guidance_policy
+        from pursuit.env.layout import PROFILES
+
+        cfg = scripted_config("guidance", PROFILE)
+        return PolicySource(
+            "guidance",
+            PROFILE,
+            cfg,
+            lambda env, env_cfg: make_guidance_policy(env_cfg, PROFILES[PROFILE], cfg.model.prior_yaw_gain),
+            {"baseline": "guidance"},
         )
     if name == "random":
 

@@ -61,6 +61,7 @@ METHOD_NAMES = {
     "local_no_gate": "LOCAL-NO-GATE",
     "ctde_mappo": "CTDE MAPPO",
     "apf_pn": "APF+PN",
+    "guidance": "GUIDANCE",
 }
 MAIN_COLUMNS = (
     ("success", "success"),

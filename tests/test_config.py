@@ -50,9 +50,10 @@ def test_every_baseline_file_is_known_or_a_config_only_ablation():
         assert cfg.baseline.name == extra
 
 
-def test_scripted_baseline_is_refused():
-    with pytest.raises(pc.ConfigError, match="baseline=apf_pn is scripted"):
-        pc.validate(make("baseline=apf_pn"))
+@pytest.mark.parametrize("name", ["apf_pn", "guidance"])
+def test_scripted_baseline_is_refused(name):
+    with pytest.raises(pc.ConfigError, match=f"baseline={name} is scripted"):
+        pc.validate(make(f"baseline={name}"))
 
 
 def test_config_only_ablation_drops_the_imu_block():

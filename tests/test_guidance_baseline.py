@@ -1,0 +1,66 @@
+"""GUIDANCE (pursuit.baselines.guidance): the residual actor's prior flown alone, as a scripted policy.
+It must act as a residual actor whose network outputs zero acts, and evaluate like any baseline."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from test_evaluate import compose_eval  # tests/ is on sys.path (pytest's rootdir)
+from test_train_models import N_AGENTS, OBS_DIM, action_spec, model_cfg, obs_td
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from pursuit import metrics
+from pursuit.baselines.guidance import make_guidance_policy
+from pursuit.env.config import EnvConfig
+from pursuit.env.layout import PROFILES
+from pursuit.evaluate import evaluate_suite
+from pursuit.models import GuidancePrior, make_actor
+from pursuit.policies import scripted_source
+
+ENV = OmegaConf.structured(EnvConfig)
+
+
+def test_commands_are_the_hand_computed_prior():
+    """g = (0.6, 0, 0.8) -> 8 g = (4.8, 0, 6.4) m/s, scaled to the 3 m/s v_z bound -> (0.28125, 0, 1)
+    of the bounds; g = (0, 1, 0) -> (0, 1, 0) and a full-rate turn; g = 0 -> no command; all at 0.95."""
+    policy = make_guidance_policy(ENV, PROFILES["lite"])
+    td = obs_td(3)
+    td["agents", "observation"][..., 41:44] = torch.tensor(
+        [[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
+    ).unsqueeze(1)
+    action = policy(td)["agents", "action"]
+    expected = 0.95 * torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    torch.testing.assert_close(action, expected.unsqueeze(1).expand(3, N_AGENTS, 4), atol=1e-5, rtol=0)
+
+
+def test_it_is_the_greedy_action_of_a_residual_actor_whose_network_outputs_zero():
+    torch.manual_seed(0)
+    prior = GuidancePrior(slice(41, 44), tuple(ENV.max_speed), yaw_gain=2.0)
+    actor = make_actor(model_cfg(), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.zero_()
+    td = obs_td(64)
+    td["agents", "observation"][..., 41:44] = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        residual = actor(td.clone())["agents", "action"]
+    follower = make_guidance_policy(ENV, PROFILES["lite"])(td.clone())["agents", "action"]
+    torch.testing.assert_close(follower, residual, atol=1e-5, rtol=0)
+    assert follower.abs().amax() > 0.5  # the commands are not all zero
+
+
+def test_a_profile_without_guidance_is_refused():
+    with pytest.raises(ValueError, match="needs the guidance block"):
+        make_guidance_policy(ENV, ["lidar", "imu"])
+
+
+def test_it_evaluates_as_a_scripted_baseline(tmp_path):
+    cfg = compose_eval("suite=main", "baseline=guidance")
+    source = scripted_source("guidance")
+    assert (source.method, source.profile) == ("guidance", "lite")
+    evaluate_suite(source, cfg.suite, tmp_path, episodes=8, seeds=[0],
+                   env_overrides={"map": "tiny", "stage": 1, "max_steps": 160}, stats={"n_boot": 20})
+    table = metrics.read_csv(tmp_path / "episodes.csv")
+    assert len(table["outcome"]) == 8
+    assert (table["method"] == "guidance").all()
