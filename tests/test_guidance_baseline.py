@@ -42,7 +42,8 @@ def test_it_is_the_greedy_action_of_a_residual_actor_whose_network_outputs_zero(
         for p in actor.parameters():
             p.zero_()
     td = obs_td(64)
-    td["agents", "observation"][..., 41:44] = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
+    guidance = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
+    td["agents", "observation"][..., 41:44] = guidance
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         residual = actor(td.clone())["agents", "action"]
     follower = make_guidance_policy(ENV, PROFILES["lite"])(td.clone())["agents", "action"]

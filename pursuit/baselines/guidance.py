@@ -42,6 +42,8 @@ def make_guidance_policy(env_config, blocks, yaw_gain: float = 2.0) -> TensorDic
     "observation"), writes ("agents", "action")); ``yaw_gain`` is ``model.prior_yaw_gain``."""
     guidance = masked_slice(blocks, "guidance")
     if guidance is None:
-        raise ValueError(f"the guidance follower needs the guidance block; the observation has {list(blocks)}")
+        raise ValueError(
+            f"the guidance follower needs the guidance block; the observation has {list(blocks)}"
+        )
     prior = GuidancePrior(guidance, tuple(float(x) for x in env_config.max_speed), yaw_gain=yaw_gain)
     return TensorDictModule(GuidanceFollower(prior), in_keys=[OBS], out_keys=[ACTION])
