@@ -38,6 +38,11 @@ def growth(a: float, d: int) -> float:
     return float(np.abs(np.roots(coeffs)).max())
 
 
+def bound(d: int) -> float:
+    """The largest stable a at delay d."""
+    return float(2 * np.sin(np.pi / (2 * (2 * d + 1))))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--gain", type=float, nargs="+", default=[1.0, 0.5])
@@ -50,9 +55,7 @@ def main() -> None:
         suite = compose("eval", overrides=["suite=delay"]).suite
     for gain in args.gain:
         a = gain * STEP_M
-        bounds = ", ".join(
-            f"d={d}: {growth(a, d):.3f} (bound a < {2 * np.sin(np.pi / (2 * (2 * d + 1))):.3f})" for d in (1, 2, 3)
-        )
+        bounds = ", ".join(f"d={d}: {growth(a, d):.3f} (bound a < {bound(d):.3f})" for d in (1, 2, 3))
         print(f"CENTRING_GAIN {gain}/m, a = {a:.2f}; slowest mode per step: {bounds}")
         planner.CENTRING_GAIN = gain
         with tempfile.TemporaryDirectory() as out:
