@@ -24,11 +24,12 @@ from hydra import compose, initialize_config_dir
 
 import pursuit.planner as planner
 from pursuit.config import CONF_DIR
+from pursuit.env.config import EnvConfig
 from pursuit.eval_config import register_configs
 from pursuit.evaluate import evaluate_suite
 from pursuit.policies import scripted_source
 
-STEP_M = 8.0 * 0.1  # metres per step at full forward speed
+STEP_M = EnvConfig.max_speed[0] * EnvConfig.dt  # metres per step at full forward speed (0.8)
 
 
 def growth(a: float, d: int) -> float:

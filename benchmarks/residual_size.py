@@ -30,12 +30,8 @@ from pursuit.policies import checkpoint_source
 COMPONENTS = ("v_x", "v_y", "v_z", "yaw")
 
 
-def residual_size(path: str, envs: int, steps: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+def residual_size(path: str, setting, envs: int, steps: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     source = checkpoint_source(path)
-    register_configs()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        suite = compose("eval", overrides=["suite=main"]).suite
-    setting = suite_settings(suite)[0]
     env_cfg = setting_env_config(source.config.env, setting)
     env = make_eval_env(source.config, env_cfg, setting, envs)
     env.set_seed(seed)
@@ -48,9 +44,8 @@ def residual_size(path: str, envs: int, steps: int, seed: int) -> tuple[torch.Te
         for _ in range(steps):
             td = policy(td)
             guided = prior(TensorDict({OBS: td[OBS]}, batch_size=td.batch_size))[ACTION]
-            alive = td.get(AGENT_INFO + ("alive",), None)
-            d = (td[ACTION] - guided).abs()
-            diffs.append(d[alive.squeeze(-1)] if alive is not None else d.reshape(-1, d.shape[-1]))
+            alive = td[AGENT_INFO + ("alive",)].squeeze(-1)  # the env writes it every step
+            diffs.append((td[ACTION] - guided).abs()[alive])
             td = env.step_and_maybe_reset(td)[1]
     d = torch.cat(diffs)
     return d.mean(0), (d > 0.25).float().mean(0)
@@ -64,9 +59,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=10000)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        setting = suite_settings(compose("eval", overrides=["suite=main"]).suite)[0]
     print(f"{'checkpoint':<28}" + "".join(f"  |d {c}| (>0.25)" for c in COMPONENTS))
     for path in args.checkpoints:
-        mean, share = residual_size(path, args.envs, args.steps, args.seed)
+        mean, share = residual_size(path, setting, args.envs, args.steps, args.seed)
         cells = (f"  {m:.3f} ({s:.2f})    " for m, s in zip(mean.tolist(), share.tolist()))
         print(f"{path:<28}" + "".join(cells))
 

@@ -53,7 +53,7 @@ def test_it_is_the_greedy_action_of_a_residual_actor_whose_network_outputs_zero(
 
 def test_a_profile_without_guidance_is_refused():
     with pytest.raises(ValueError, match="needs the guidance block"):
-        make_guidance_policy(ENV, ["lidar", "imu"])
+        make_guidance_policy(ENV, ["lidar", "self_v", "self_a"])
 
 
 def test_it_evaluates_as_a_scripted_baseline(tmp_path):

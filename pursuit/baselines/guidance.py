@@ -7,7 +7,7 @@ residual actor does greedily: fly along the pursuer's own body-frame guidance di
 highest speed the bounds allow and turn toward it. It reads only the OURS-LITE observation's
 guidance channel. Scoring it beside a learned run says how much learning added to the planner,
 and, under a stress suite, whether a failure belongs to the planner's feedback or to the learned
-residual (docs/baselines.md). A project addition: the paper has no such row.
+residual (docs/evaluation.md). A project addition: the paper has no such row.
 """
 
 from __future__ import annotations
