@@ -116,8 +116,20 @@ def make_loss(cfg, actor, critic, functional: bool = True):
 
 
 def config_from_yaml(text: str) -> DictConfig:
-    """A checkpoint's stored config, typed by the schema (unknown keys fail)."""
-    return OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.create(text))
+    """A checkpoint's stored config, typed by the schema (unknown keys fail). A key added after
+    the checkpoint was written takes the value that reproduces the run, not today's default
+    (``LEGACY_DEFAULTS``), so a shipped checkpoint acts and is evaluated as it was trained."""
+    stored = OmegaConf.create(text)
+    for key, value in LEGACY_DEFAULTS.items():
+        if OmegaConf.select(stored, key, default=MISSING_KEY) is MISSING_KEY:
+            OmegaConf.update(stored, key, value, force_add=True)
+    return OmegaConf.merge(OmegaConf.structured(Config), stored)
+
+
+MISSING_KEY = object()
+# Keys whose default changed meaning on 2026-12-21 (SPEC §3, §10): what a run before it used.
+LEGACY_DEFAULTS = {"model.prior_form": "pre_tanh", "env.lidar_sees_pursuers": False, "env.centring_gain": 1.0,
+                   "env.centring_length": 0.0}
 
 
 def policy_from_checkpoint(path: str | Path, env=None, device="cpu"):

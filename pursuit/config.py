@@ -66,6 +66,9 @@ class AlgorithmConfig:
     normalize_advantage: bool = True
     clip_value: float | None = None  # PPO value clipping radius; None disables it
     value_norm: str = "none"  # none | popart | running (torchrl.modules value normalisers)
+    # Stop a batch's epochs at the first minibatch whose approximate KL from the collecting
+    # policy exceeds this (as Stable-Baselines3's target_kl); None: every epoch runs.
+    target_kl: float | None = None
 
 
 @dataclass
@@ -82,6 +85,13 @@ class ModelConfig:
     # Residual actor: add the guidance-following command (models.GuidancePrior) to the loc.
     guidance_prior: bool = False
     prior_yaw_gain: float = 2.0  # action units per radian between heading and guidance
+    # The residual actor's form (models.make_actor; SPEC §10). "action": mean = command +
+    # residual_scale * tanh(net), a Normal of std explore_std in action units, the env clipping
+    # to [-1, 1]; "pre_tanh": the earlier form, the command's atanh added to a TanhNormal's loc
+    # (checkpoints before 2026-12-21; init_std is its std).
+    prior_form: str = "action"
+    residual_scale: float = 1.0  # action units: the residual's bound on each axis
+    explore_std: float = 0.2  # action units: the sampling std of the action form, constant
     gru_hidden: int = 128  # gru only: recurrent state size per agent
     gru_layers: int = 1
 
@@ -110,9 +120,14 @@ class TrainConfig:
     num_epochs: int = 4
     minibatch_size: int = 1024  # frames per minibatch (a GRU model samples whole rollout chunks)
     lr: float = 3e-4
-    lr_schedule: str = "constant"  # constant | linear | cosine (over total_frames)
+    # constant | linear | cosine (over total_frames) | adaptive (follows the policy's KL per batch
+    # toward desired_kl, rsl_rl's rule: train.KLAdaptiveFactor)
+    lr_schedule: str = "constant"
+    desired_kl: float = 0.01  # lr_schedule=adaptive only
     lr_final_fraction: float = 0.1  # linear / cosine: final lr as a fraction of lr
-    max_grad_norm: float | None = 1.0  # None disables clipping (the norm is still logged)
+    # Applied to the actor's and the critic's gradients apart; None disables clipping (the norms
+    # are still logged).
+    max_grad_norm: float | None = 1.0
     # iterations; 0 writes only the final checkpoint. A periodic checkpoint restarts every episode
     # (exact resume, docs/training.md); 100 x 32 steps outlasts a 3000-step episode, so training
     # episodes can still time out and the logged success does not hide timeouts.
@@ -243,6 +258,8 @@ def validate(cfg) -> None:
     _positive(cfg, "algorithm.clip_epsilon")
     _positive(cfg, "algorithm.entropy_coeff", allow_zero=True)
     _positive(cfg, "algorithm.critic_coeff")
+    if cfg.algorithm.target_kl is not None:
+        _positive(cfg, "algorithm.target_kl")
     _choice(cfg, "model.name", {"mlp", "gru"})
     _choice(cfg, "model.activation", {"tanh", "relu", "elu"})
     if not cfg.model.actor_cells or not cfg.model.critic_cells or min(
@@ -250,6 +267,9 @@ def validate(cfg) -> None:
     ) < 1:
         raise ConfigError("model.actor_cells / model.critic_cells must be non-empty lists of sizes >= 1")
     _positive(cfg, "model.init_std")
+    _choice(cfg, "model.prior_form", {"action", "pre_tanh"})
+    _positive(cfg, "model.residual_scale")
+    _positive(cfg, "model.explore_std")
     if cfg.model.guidance_prior and "guidance" not in observation_blocks(cfg):
         raise ConfigError("model.guidance_prior=true needs the guidance block in the actor's observation; "
                           "add it to baseline.blocks or set model.guidance_prior=false")
@@ -264,7 +284,8 @@ def validate(cfg) -> None:
     _positive(cfg, "train.threads", allow_zero=True)
     if cfg.train.max_grad_norm is not None:
         _positive(cfg, "train.max_grad_norm")
-    _choice(cfg, "train.lr_schedule", {"constant", "linear", "cosine"})
+    _choice(cfg, "train.lr_schedule", {"constant", "linear", "cosine", "adaptive"})
+    _positive(cfg, "train.desired_kl")
     if not 0.0 <= cfg.train.lr_final_fraction <= 1.0:
         raise ConfigError(f"train.lr_final_fraction={cfg.train.lr_final_fraction} must be in [0, 1]")
     frames_per_batch = cfg.train.num_envs * cfg.train.rollout_steps

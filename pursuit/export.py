@@ -48,9 +48,11 @@ class _DeterministicHead(nn.Module):
     """MLP output [..., 2A] -> TanhNormal deterministic sample [..., A], as torchrl computes it."""
 
     def __init__(self, mlp: nn.Module, action_dim: int, low: torch.Tensor, high: torch.Tensor,
-                 tanh_loc: bool, upscale: float, prior: nn.Module | None = None):
+                 tanh_loc: bool, upscale: float, prior: nn.Module | None = None,
+                 residual: nn.Module | None = None):
         super().__init__()
         self.mlp = mlp
+        self.residual = residual  # models.ResidualCommand of an action-form residual actor
         self.prior = prior  # models.GuidancePrior of a residual actor: adds its command to the loc
         self.action_dim = action_dim
         self.tanh_loc = tanh_loc
@@ -60,6 +62,10 @@ class _DeterministicHead(nn.Module):
         self.register_buffer("half_range", ((high - low) / 2).float())
 
     def forward(self, features: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        if self.residual is not None:
+            # The action form: the Normal's mean, command + scale * tanh(net), as torchrl's
+            # deterministic action is; the env (or the drone's driver) clips it to [-1, 1].
+            return self.residual(observation, self.mlp(features))[0]
         loc = self.mlp(features)[..., : self.action_dim]  # NormalParamExtractor: loc is the first half
         if self.prior is not None:
             loc = self.prior(observation, loc)
@@ -95,9 +101,9 @@ class GRUActorExport(nn.Module):
 
 def deterministic_actor(policy) -> nn.Module:
     """The plain `nn.Module` of a `pursuit.models.make_actor` policy's deterministic action."""
-    from torchrl.modules import GRUModule, MultiAgentMLP, TanhNormal
+    from torchrl.modules import GRUModule, IndependentNormal, MultiAgentMLP, TanhNormal
 
-    from pursuit.models import GuidancePrior
+    from pursuit.models import GuidancePrior, ResidualCommand
 
     mlps = [m for m in policy.modules() if isinstance(m, MultiAgentMLP)]
     grus = [m for m in policy.modules() if isinstance(m, GRUModule)]
@@ -107,10 +113,21 @@ def deterministic_actor(policy) -> nn.Module:
     mlp, dist = mlps[0], probabilistic[0]
     if not mlp.share_params or mlp.centralized:
         raise ExportError("only a decentralised actor with shared parameters exports as one network")
+    residuals = [m for m in policy.modules() if isinstance(m, ResidualCommand)]
+    net = mlp.get_stateful_net(copy=True)
+    if residuals:
+        if dist.distribution_class is not IndependentNormal:
+            raise ExportError(f"the residual actor's distribution is {dist.distribution_class.__name__}, "
+                              "not IndependentNormal")
+        action_dim = net[-1].out_features
+        head = _DeterministicHead(net, action_dim, -torch.ones(action_dim), torch.ones(action_dim), False, 1.0,
+                                  residual=copy.deepcopy(residuals[0]).cpu())
+        if grus:
+            return GRUActorExport(copy.deepcopy(grus[0].gru), head).cpu().eval()
+        return MLPActorExport(head).cpu().eval()
     if dist.distribution_class is not TanhNormal:
         raise ExportError(f"the actor's distribution is {dist.distribution_class.__name__}, not TanhNormal")
     kwargs = dict(dist.distribution_kwargs)
-    net = mlp.get_stateful_net(copy=True)
     action_dim = net[-1].out_features // 2
     low = torch.as_tensor(kwargs.get("low", -1.0), dtype=torch.float32).cpu().expand(action_dim)
     high = torch.as_tensor(kwargs.get("high", 1.0), dtype=torch.float32).cpu().expand(action_dim)

@@ -9,6 +9,8 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.record.loggers import Logger, get_logger
 
+from pursuit.env.keys import LOC, RESIDUAL, SCALE
+
 EPISODE_FLAGS = ("success", "clean_success", "collision", "timeout")
 
 
@@ -87,6 +89,24 @@ def reward_term_metrics(data) -> dict[str, float]:
         return {}
     return {f"reward/{key[2:]}": _mean(agents_info.get(key)) for key in agents_info.keys()
             if isinstance(key, str) and key.startswith("r_")}
+
+
+def exploration_metrics(data, residual_scale: float = 1.0) -> dict[str, float]:
+    """How far the sampling explores, in action units, over a collected batch.
+
+    ``explore/action_std``: the std of the sampled action about its mean. The residual actor's
+    ``action`` form samples a Normal in action units (its scale); a TanhNormal's std in action
+    units is, to first order, its scale times the tanh's slope at the loc, ``1 - tanh(loc)^2``,
+    which is what hides a collapsed exploration on a saturated axis. ``explore/residual``: the
+    mean |residual| the action form's network adds to its command (action units)."""
+    loc, scale = data.get(LOC, None), data.get(SCALE, None)
+    if loc is None or scale is None:
+        return {}
+    residual = data.get(RESIDUAL, None)
+    if residual is not None:
+        return {"explore/action_std": _mean(scale),
+                "explore/residual": _mean(residual_scale * torch.tanh(residual).abs())}
+    return {"explore/action_std": _mean(scale * (1 - torch.tanh(loc) ** 2))}
 
 
 def _mean(x: torch.Tensor) -> float:

@@ -17,9 +17,9 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModu
 from torch import nn
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
-from torchrl.modules import MLP, GRUModule, MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.modules import MLP, GRUModule, IndependentNormal, MultiAgentMLP, ProbabilisticActor, TanhNormal
 
-from pursuit.env.keys import ACTION, FEATURES, HIDDEN, LOC, OBS, SCALE, STATE, VALUE  # noqa: F401 (re-exported)
+from pursuit.env.keys import ACTION, FEATURES, HIDDEN, LOC, OBS, RESIDUAL, SCALE, STATE, VALUE  # noqa: F401 (re-exported)
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
@@ -67,7 +67,7 @@ class AgentsGRU(TensorDictModuleBase):
 
 
 class GuidancePrior(nn.Module):
-    """The base command of a residual actor (``model.guidance_prior``), as a pre-tanh offset.
+    """The base command of a residual actor (``model.guidance_prior``) in action units.
 
     Fly along the guidance direction g (body frame, SPEC §5) at the highest speed the body-frame
     bounds allow, scaled along g so the direction survives saturation, and turn toward g:
@@ -75,10 +75,10 @@ class GuidancePrior(nn.Module):
         v = s * v_x_max * g,   s = min(1, min_k bound_k / |v_x_max * g_k|)
         yaw rate = clip(k_psi * atan2(g_y, g_x))
 
-    The actor's loc is this command's atanh (at ``saturation`` of full scale) plus the network's
-    output, so an untrained actor follows the planner and learning shapes the local control around
-    it: obstacle clearance, the chase, the spread of the team. It reads only the pursuer's own
-    guidance channel, so it adds no communication. Where g is zero (no path) it adds nothing.
+    It reads only the pursuer's own guidance channel, so it adds no communication. Where g is zero
+    (no path) the command is zero. ``command`` is the command; ``forward`` is the earlier
+    ``pre_tanh`` form (``model.prior_form``): the command's atanh at ``saturation`` of full scale
+    added to a TanhNormal's loc, kept so that checkpoints trained with it load unchanged.
     """
 
     def __init__(self, guidance: slice, max_speed, yaw_gain: float = 2.0, saturation: float = 0.95):
@@ -88,44 +88,84 @@ class GuidancePrior(nn.Module):
         self.yaw_gain = float(yaw_gain)
         self.saturation = float(saturation)
 
-    def forward(self, observation: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
+    def command(self, observation: torch.Tensor) -> torch.Tensor:
+        """The guidance-following command [..., 4] in [-1, 1]."""
         g = observation[..., self.guidance]
         v = g * self.bound[0]
         scale = (self.bound / v.abs().clamp_min(1e-6)).amin(-1, keepdim=True).clamp(max=1.0)
         yaw = (self.yaw_gain * torch.atan2(g[..., 1:2], g[..., 0:1])).clamp(-1.0, 1.0)
-        command = torch.cat([v * scale / self.bound, yaw], -1)
-        return loc + torch.atanh(command * self.saturation)
+        return torch.cat([v * scale / self.bound, yaw], -1)
+
+    def forward(self, observation: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
+        return loc + torch.atanh(self.command(observation) * self.saturation)
+
+
+class ResidualCommand(nn.Module):
+    """The ``action`` form of the residual actor (``model.prior_form=action``, SPEC §10):
+
+        mean = command(o) + residual_scale * tanh(net(o)),   action ~ Normal(mean, explore_std)
+
+    The residual is added after the squash, so the exploration is ``explore_std`` in action units
+    on every axis, a saturated one included (the env clips the action to [-1, 1], as CleanRL's PPO
+    does, so the stored action and its log-probability are the sampled ones). The std is a constant
+    of the config, state-independent, so it cannot collapse. With the head's last layer at zero an
+    untrained actor's greedy action is the command exactly, i.e. GUIDANCE."""
+
+    def __init__(self, prior: GuidancePrior, residual_scale: float, explore_std: float):
+        super().__init__()
+        self.prior = prior
+        self.residual_scale = float(residual_scale)
+        self.register_buffer("std", torch.tensor(float(explore_std)))
+
+    def forward(self, observation: torch.Tensor, net: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc = self.prior.command(observation) + self.residual_scale * torch.tanh(net)
+        return loc, self.std.expand_as(loc)
 
 
 def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu",
                prior: GuidancePrior | None = None) -> ProbabilisticActor:
     """The stochastic policy; ``action_spec`` is the env's (full) action spec. With ``prior`` the
-    actor is residual: the prior's command is added to the network's loc."""
+    actor is residual, in the form ``model_cfg.prior_form`` names: ``action`` (``ResidualCommand``,
+    a Normal around the command plus a bounded residual) or ``pre_tanh`` (the prior's offset added
+    to a TanhNormal's loc)."""
     action_dim = action_spec[ACTION].shape[-1]
     activation = ACTIVATIONS[model_cfg.activation]
+    residual = prior is not None and model_cfg.prior_form == "action"
     if model_cfg.name == "gru":
         head_inputs, head_key = model_cfg.gru_hidden, FEATURES
     else:
         head_inputs, head_key = obs_dim, OBS
-    head = TensorDictModule(
-        nn.Sequential(
-            MultiAgentMLP(n_agent_inputs=head_inputs, n_agent_outputs=2 * action_dim, n_agents=n_agents,
-                          centralized=False, share_params=True, num_cells=list(model_cfg.actor_cells),
-                          activation_class=activation, device=device),
+    mlp = MultiAgentMLP(n_agent_inputs=head_inputs, n_agent_outputs=(1 if residual else 2) * action_dim,
+                        n_agents=n_agents, centralized=False, share_params=True,
+                        num_cells=list(model_cfg.actor_cells), activation_class=activation, device=device)
+    if residual:
+        # The last layer starts at zero, so the untrained residual is zero and the actor is GUIDANCE.
+        # (MultiAgentMLP keeps its weights in ``params``, keyed by the Sequential's layer index.)
+        last = max(mlp.params.keys(), key=int)
+        with torch.no_grad():
+            mlp.params[last].zero_()
+        head = TensorDictModule(mlp, in_keys=[head_key], out_keys=[RESIDUAL])
+        tail = TensorDictModule(
+            ResidualCommand(prior, model_cfg.residual_scale, model_cfg.explore_std).to(device),
+            in_keys=[OBS, RESIDUAL], out_keys=[LOC, SCALE],
+        )
+    else:
+        head = TensorDictModule(
             # model.init_std: the std (before the tanh) where the network outputs zero, i.e. at
             # initialisation. Default 1.0, torchrl's; lower values trained into hovering
             # (docs/training.md).
-            NormalParamExtractor(scale_mapping=f"biased_softplus_{model_cfg.init_std}"),
-        ),
-        in_keys=[head_key],
-        out_keys=[LOC, SCALE],
-    )
-    modules = [head]
+            nn.Sequential(mlp, NormalParamExtractor(scale_mapping=f"biased_softplus_{model_cfg.init_std}")),
+            in_keys=[head_key],
+            out_keys=[LOC, SCALE],
+        )
+        tail = None if prior is None else TensorDictModule(prior.to(device), in_keys=[OBS, LOC], out_keys=[LOC])
+    modules = [head] + ([tail] if tail is not None else [])
     if model_cfg.name == "gru":
         modules.insert(0, AgentsGRU(obs_dim, model_cfg.gru_hidden, model_cfg.gru_layers, device))
-    if prior is not None:
-        modules.append(TensorDictModule(prior.to(device), in_keys=[OBS, LOC], out_keys=[LOC]))
     module = TensorDictSequential(*modules) if len(modules) > 1 else head
+    if residual:
+        return ProbabilisticActor(module=module, spec=action_spec, in_keys=[LOC, SCALE], out_keys=[ACTION],
+                                  distribution_class=IndependentNormal, return_log_prob=True)
     bounds = action_spec[ACTION].space
     return ProbabilisticActor(
         module=module,

@@ -249,16 +249,18 @@ class Planner:
         bit = self._step_bit_lut.index_select(0, diff)
         return self._step_bits.index_select(0, src_flat).bitwise_right_shift_(bit).bitwise_and_(1).float()
 
-    def direction(self, src: torch.Tensor, dst: torch.Tensor) -> torch.Tensor:
+    def direction(self, src: torch.Tensor, dst: torch.Tensor, gain: float = CENTRING_GAIN,
+                  length: float = 0.0) -> torch.Tensor:
         """Unit world-frame vector [..., 3] of the first leg of a shortest path from src to dst.
 
         The leg follows the hop from src's voxel v to the next voxel n on the path, pulled back onto
-        the path's centre line (project choice): unit(h + CENTRING_GAIN * e), with h the hop's unit
+        the path's centre line (project choice): unit(h + gain * e), with h the hop's unit
         vector and e = centre of v - src, less its part along h once src is past the centre. A
         point off the centre line returns to it within a few metres instead of cutting the next
         turn, so a walk along `direction` keeps about half a voxel from obstacles (tested).
         When dst's voxel is v or one graph edge from it (or v is the representative of dst's
-        block) it aims straight at dst. Zeros where unreachable or src == dst.
+        block) it aims straight at dst. Zeros where unreachable or src == dst. ``gain`` (per metre,
+        default ``CENTRING_GAIN``) is the env's ``centring_gain``.
         """
         src, dst, shape = self._points(src, dst)
         src_voxel, src_flat = self._cells(src)
@@ -271,7 +273,15 @@ class Planner:
         # point entering v heads for the centre first instead of for the hop line's backward
         # extension, which leaves the box of the hop.
         along = ((off * hop) @ self._ones3).clamp_(max=0.0)
-        follow = off.sub_(hop * along.unsqueeze(-1)).mul_(CENTRING_GAIN).add_(hop)
+        off = off.sub_(hop * along.unsqueeze(-1))
+        if length:
+            # The saturating pull: lateral fraction tanh(|e| / length) of the speed, i.e. the mix
+            # h + sinh(|e| / length) e / |e| (docs/planner.md, "Delay").
+            norm = (off * off) @ self._ones3
+            norm = norm.sqrt_().clamp_min_(1e-9).unsqueeze(-1)
+            follow = off.mul_(torch.sinh(norm / length) / norm).add_(hop)
+        else:
+            follow = off.mul_(gain).add_(hop)
         near = self._near(src_flat, dst_flat).add_(self._arrived_lut.index_select(0, code)).clamp_(max=1.0)
         leg = torch.lerp(follow, dst - src, near.unsqueeze(-1))
         length_sq = (leg * leg) @ self._ones3

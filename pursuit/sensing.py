@@ -162,6 +162,7 @@ class Sensing:
             "perm": _quarter_turn_permutations(),
             "ray_basis_t": ray_basis.transpose(1, 2).contiguous(),
             "int_weights": torch.tensor(NEIGHBOUR_WEIGHTS, dtype=torch.int32)[:, None, None],
+            "unit_rays": UNIT_RAYS.float(),
         }
 
     def to(self, device: str | torch.device) -> Sensing:
@@ -298,6 +299,36 @@ class Sensing:
         ranges = torch.minimum(t_near, t_far).clamp_(max=self.lidar_range)
         free = inside & ((word >> CENTRE_BIT) & 1 == 0)
         return ranges.mul_(free).div_(self.lidar_range).T
+
+    def body_ranges(self, pos: torch.Tensor, yaw: torch.Tensor, alive: torch.Tensor) -> torch.Tensor:
+        """Normalised ranges [..., N, 26] to the other bodies of a team, 1 where none (SPEC §3).
+
+        ``pos`` [..., N, 3], ``yaw`` [..., N], ``alive`` [..., N]: sensor i reads teammate j in the
+        sector of the ray nearest in angle to the direction of j in i's yaw frame (the 26 sectors
+        tile the sphere, so a drone between two rays is still seen), at the centre distance, when j
+        is alive, within ``lidar_range`` and in line of sight of i. A ray of zero width would miss
+        a drone between rays; a sector reading is what a range sensor with a spread beam returns.
+        The caller takes the minimum with :meth:`lidar`, so the nearer body wins in each sector.
+        A dead sensor reads 1 on every ray (its LiDAR reading is what the env keeps for it)."""
+        pos = self._points(pos, "pos")
+        n = pos.shape[-2]
+        rel = pos.unsqueeze(-3) - pos.unsqueeze(-2)  # [..., i, j, 3]: from i to j
+        dist = rel.norm(dim=-1)
+        psi = torch.as_tensor(yaw, device=self.device, dtype=pos.dtype).unsqueeze(-1)
+        c, s = torch.cos(psi), torch.sin(psi)
+        # Into i's yaw frame (the rays are yaw-rotated only, as in lidar()).
+        bx = c * rel[..., 0] + s * rel[..., 1]
+        by = -s * rel[..., 0] + c * rel[..., 1]
+        body = torch.stack([bx, by, rel[..., 2]], -1)
+        rays = self._unit_rays if pos.dtype == torch.float32 else self._unit_rays.to(pos.dtype)
+        sector = (body @ rays.T).argmax(-1)  # [..., i, j]
+        alive = alive.to(self.device, torch.bool)
+        others = ~torch.eye(n, dtype=torch.bool, device=self.device)
+        seen = (others & alive.unsqueeze(-2) & alive.unsqueeze(-1) & (dist < self.lidar_range)
+                & self.line_of_sight(pos.unsqueeze(-2).expand_as(rel), pos.unsqueeze(-3).expand_as(rel)))
+        reading = torch.where(seen, dist / self.lidar_range, torch.ones_like(dist))
+        out = torch.ones(*reading.shape[:-1], NUM_RAYS, dtype=pos.dtype, device=self.device)
+        return out.scatter_reduce_(-1, sector, reading, reduce="amin")
 
     def line_of_sight(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         """bool [...]: |a - b| <= visibility_range and the segment between the centres of the voxels

@@ -37,7 +37,7 @@ from pursuit.cli_args import is_pursuit_error, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
 from pursuit.curriculum import Curriculum
-from pursuit.logging_utils import episode_metrics, make_logger, reward_term_metrics
+from pursuit.logging_utils import episode_metrics, exploration_metrics, make_logger, reward_term_metrics
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
 # Written by the shifted GAE; torchrl's losses mask the samples it marks False.
@@ -128,19 +128,9 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     )
     n_minibatches = frames_per_batch // cfg.train.minibatch_size
     train_keys = train_keys_of(loss_module)
+    target_kl = cfg.algorithm.target_kl
 
-    def update(minibatch):
-        """One PPO step on a minibatch: its losses and diagnostics, detached."""
-        loss_vals = loss_module(minibatch)
-        loss_value = sum(loss_vals[key] for key in LOSS_KEYS)
-        loss_value.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(
-            loss_module.parameters(), cfg.train.max_grad_norm or float("inf")
-        )
-        optim.step()
-        optim.zero_grad()
-        diagnostics = loss_vals.select(*LOSS_KEYS, *DIAGNOSTIC_KEYS, strict=False).detach()
-        return diagnostics.set("grad_norm", grad_norm)
+    update = make_update(loss_module, optim, cfg.train.max_grad_norm)
 
     if cfg.train.compile:
         # As torchrl's PPO recipes do: the whole step is one compiled function; the loss's backward
@@ -182,9 +172,14 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         update_start = time.perf_counter()
         training_tds = []
         with set_recurrent_mode(recurrent):
-            for _ in range(cfg.train.num_epochs):
-                for _ in range(n_minibatches):
-                    training_tds.append(update(replay_buffer.sample()))
+            for _ in range(cfg.train.num_epochs * n_minibatches):
+                training_tds.append(update(replay_buffer.sample()))
+                # algorithm.target_kl: the batch's epochs stop once a minibatch's policy has moved
+                # this far from the collecting one (the KL is measured before that step).
+                if target_kl is not None and float(training_tds[-1]["kl_approx"]) > target_kl:
+                    break
+        if isinstance(scheduler.lr_lambdas[0], KLAdaptiveFactor):
+            scheduler.lr_lambdas[0].update(float(torch.stack([t["kl_approx"] for t in training_tds]).mean()))
         scheduler.step()
         collector.update_policy_weights_()
         update_time = time.perf_counter() - update_start
@@ -204,6 +199,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
             **reward_term_metrics(data),
             **{f"train/{k}": float(v) for k, v in losses.items()},
             "train/lr": scheduler.get_last_lr()[0],
+            "train/update_fraction": len(training_tds) / (cfg.train.num_epochs * n_minibatches),
+            **exploration_metrics(data, cfg.model.residual_scale),
             "curriculum/stage": curriculum.stage,
             "curriculum/recent_success": curriculum.success_rate,
             "curriculum/gate_tau": curriculum.gate_tau or 0.0,
@@ -267,6 +264,30 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     return metrics
 
 
+def make_update(loss_module, optim, max_grad_norm: float | None):
+    """One PPO step on a minibatch, returning its losses and diagnostics, detached.
+
+    Actor and critic gradients are clipped apart, each to ``max_grad_norm``: under one clip over
+    both the actor's larger gradients also scaled the critic's down 4-5x (docs/training.md,
+    "Gradient clipping"). ``grad_norm`` and ``critic_grad_norm`` are the norms before clipping."""
+    actor_params = list(loss_module.actor_network_params.values(True, True))
+    critic_params = list(loss_module.critic_network_params.values(True, True))
+    max_norm = max_grad_norm or float("inf")
+
+    def update(minibatch):
+        loss_vals = loss_module(minibatch)
+        loss_value = sum(loss_vals[key] for key in LOSS_KEYS)
+        loss_value.backward()
+        actor_norm = torch.nn.utils.clip_grad_norm_(actor_params, max_norm)
+        critic_norm = torch.nn.utils.clip_grad_norm_(critic_params, max_norm)
+        optim.step()
+        optim.zero_grad()
+        diagnostics = loss_vals.select(*LOSS_KEYS, *DIAGNOSTIC_KEYS, strict=False).detach()
+        return diagnostics.update({"grad_norm": actor_norm, "critic_grad_norm": critic_norm})
+
+    return update
+
+
 def train_keys_of(loss_module) -> list:
     """The batch entries the PPO epochs read: the loss's inputs at time t, GAE's outputs, and the
     shifted GAE's validity mask."""
@@ -275,8 +296,31 @@ def train_keys_of(loss_module) -> list:
     return train_keys + [keys.advantage, keys.value_target, keys.value, SHIFTED_VALID]
 
 
+class KLAdaptiveFactor:
+    """``lr_schedule=adaptive``: the lr multiplier follows the policy's KL per batch, the rule of
+    rsl_rl's PPO (legged_gym): x1.5 after a batch whose mean approximate KL was under half of
+    ``desired_kl``, /1.5 after one over twice it, the lr kept in [1e-5, 1e-2]. An object, not a
+    lambda, so that ``LambdaLR.state_dict`` saves its factor and a resume continues it."""
+
+    def __init__(self, desired_kl: float, lr: float, min_lr: float = 1e-5, max_lr: float = 1e-2):
+        self.desired_kl, self.factor = float(desired_kl), 1.0
+        self.bounds = (min(1.0, min_lr / lr), max(1.0, max_lr / lr))
+
+    def __call__(self, iteration: int) -> float:
+        return self.factor
+
+    def update(self, kl: float) -> None:
+        if kl > 2.0 * self.desired_kl:
+            self.factor /= 1.5
+        elif kl < 0.5 * self.desired_kl:
+            self.factor *= 1.5
+        self.factor = min(max(self.factor, self.bounds[0]), self.bounds[1])
+
+
 def lr_factor(train_cfg, n_iterations: int):
     """The learning-rate multiplier per iteration for ``torch.optim.lr_scheduler.LambdaLR``."""
+    if train_cfg.lr_schedule == "adaptive":
+        return KLAdaptiveFactor(train_cfg.desired_kl, train_cfg.lr)
     final = train_cfg.lr_final_fraction
     if train_cfg.lr_schedule == "linear":
         return lambda it: 1.0 - (1.0 - final) * min(it / n_iterations, 1.0)

@@ -69,7 +69,9 @@ def test_blocks_hold_what_they_claim():
     obs, s = nxt["agents", "observation"], env.state
     m, planner, sensing = _shared()
     atol = 1e-5
-    assert torch.allclose(block(obs, "lidar"), sensing.lidar(s.pos, s.yaw), atol=atol)
+    # The LiDAR reads the obstacles and the live teammates (SPEC §3), the nearer in each sector.
+    lidar = torch.minimum(sensing.lidar(s.pos, s.yaw), sensing.body_ranges(s.pos, s.yaw, s.alive))
+    assert torch.allclose(block(obs, "lidar"), lidar, atol=atol)
     guidance = to_body(planner.direction(s.pos, _expected_goal(env, s)), s.yaw)
     assert torch.allclose(block(obs, "guidance"), guidance, atol=atol)
     assert torch.equal(block(obs, "agent_id"), torch.eye(N).expand(6, N, N))
@@ -140,10 +142,9 @@ def test_zero_communication_under_the_lite_profile(mate):
     obs, _ = env.game.observe(s)
     p = s.clone()
     # Perturb everything a teammate carries, but not the world it shares with the others.
+    # Perturb everything a teammate carries but its body (its position and whether it flies), which
+    # the others' range sensors see; not the world it shares with the others either.
     gen = torch.Generator().manual_seed(mate)
-    pos = p.pos.clone()
-    pos[:, mate] += 0.5 * torch.randn(4, 3, generator=gen)
-    p.pos = pos
     for name in ("vel", "acc", "seen_pos", "seen_vel"):
         v = getattr(p, name).clone()
         v[:, mate] = 5.0 * torch.randn(4, 3, generator=gen)
@@ -154,13 +155,57 @@ def test_zero_communication_under_the_lite_profile(mate):
         setattr(p, name, v)
     p.since_seen[:, mate] = 0
     p.ever_seen[:, mate] = True
-    p.alive[:, mate] = ~p.alive[:, mate]
     perturbed, _ = env.game.observe(p)
     lite = indices(PROFILES["lite"])
     others = [i for i in range(N) if i != mate]
     assert torch.equal(perturbed[:, others][..., lite], obs[:, others][..., lite])
     # The team-coupled block is where the teammate shows up, so the test can tell.
     assert not torch.equal(block(perturbed[:, others], "teammates"), block(obs[:, others], "teammates"))
+
+
+def test_a_lite_observation_sees_a_teammate_that_comes_near():
+    """The 50-D profile has no teammate block, yet a teammate flown close into open space shows on
+    the observer's LiDAR (the ray toward it reads its distance), and nowhere else; with
+    env.lidar_sees_pursuers=false it does not show at all."""
+    lite = indices(PROFILES["lite"])
+    lidar = BLOCKS["lidar"].slice
+    for sees in (True, False):
+        env = make_env(1, lidar_sees_pursuers=sees)
+        env.set_seed(0)
+        env.reset()
+        s = env.state.clone()
+        m, _, sensing = _shared()
+        free = (~m.occupancy).nonzero()
+        # A free voxel whose 3x3x3 block is free, so a teammate 2 m away reads nearer than any wall.
+        occ = torch.nn.functional.pad(m.occupancy.float()[None, None], (1, 1, 1, 1, 1, 1), value=1.0)
+        clear = torch.nn.functional.max_pool3d(occ, 3, stride=1)[0, 0] == 0
+        cell = next(v for v in free if clear[tuple(v)])
+        centre = (cell.float() + 0.5) * m.voxel_size
+        far = s.clone()
+        pos = far.pos.clone()
+        pos[0, 0] = centre
+        pos[0, 1:] = (free[0].float() + 0.5) * m.voxel_size  # the others parked apart
+        far.pos, far.alive = pos, torch.tensor([[True, True, False, False]])
+        near = far.clone()
+        pos = near.pos.clone()
+        pos[0, 1] = centre + torch.tensor([2.0, 0.0, 0.0])
+        near.pos = pos
+        moved = far.clone()
+        moved.pos = near.pos
+        moved.alive = torch.tensor([[True, False, False, False]])  # parked there but not flying
+        obs_far, _ = env.game.observe(far)
+        obs_near, _ = env.game.observe(near)
+        obs_dead, _ = env.game.observe(moved)
+        gone = far.clone()
+        gone.alive = moved.alive
+        obs_gone, _ = env.game.observe(gone)
+        changed = (obs_far[0, 0, lite] != obs_near[0, 0, lite]).nonzero().squeeze(-1)
+        if not sees:
+            assert changed.numel() == 0
+            continue
+        assert changed.numel() >= 1 and all(lidar.start <= lite[i] < lidar.stop for i in changed)
+        assert float(obs_near[0, 0, lidar].min()) == pytest.approx(2.0 / 30.0, abs=1e-4)
+        assert torch.equal(obs_dead[0, 0, lite], obs_gone[0, 0, lite])  # a crashed drone is no body
 
 
 def test_sightings_are_never_shared():

@@ -23,31 +23,30 @@ ENV = OmegaConf.structured(EnvConfig)
 
 def test_commands_are_the_hand_computed_prior():
     """g = (0.6, 0, 0.8) -> 8 g = (4.8, 0, 6.4) m/s, scaled to the 3 m/s v_z bound -> (0.28125, 0, 1)
-    of the bounds; g = (0, 1, 0) -> (0, 1, 0) and a full-rate turn; g = 0 -> no command; all at 0.95."""
+    of the bounds; g = (0, 1, 0) -> (0, 1, 0) and a full-rate turn; g = 0 -> no command."""
     policy = make_guidance_policy(ENV, PROFILES["lite"])
     td = obs_td(3)
     td["agents", "observation"][..., 41:44] = torch.tensor(
         [[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
     ).unsqueeze(1)
     action = policy(td)["agents", "action"]
-    expected = 0.95 * torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    expected = torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
     torch.testing.assert_close(action, expected.unsqueeze(1).expand(3, N_AGENTS, 4), atol=1e-5, rtol=0)
 
 
-def test_it_is_the_greedy_action_of_a_residual_actor_whose_network_outputs_zero():
+def test_it_is_the_greedy_action_of_an_untrained_residual_actor():
+    """As built, before any training step (the action form's head starts at zero), for random
+    observations: exactly GUIDANCE, so a run starts from the scripted row it is read against."""
     torch.manual_seed(0)
     prior = GuidancePrior(slice(41, 44), tuple(ENV.max_speed), yaw_gain=2.0)
     actor = make_actor(model_cfg(), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
-    with torch.no_grad():
-        for p in actor.parameters():
-            p.zero_()
     td = obs_td(64)
     guidance = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
     td["agents", "observation"][..., 41:44] = guidance
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         residual = actor(td.clone())["agents", "action"]
     follower = make_guidance_policy(ENV, PROFILES["lite"])(td.clone())["agents", "action"]
-    torch.testing.assert_close(follower, residual, atol=1e-5, rtol=0)
+    torch.testing.assert_close(follower, residual, atol=0, rtol=0)
     assert follower.abs().amax() > 0.5  # the commands are not all zero
 
 

@@ -335,3 +335,60 @@ def test_device_argument_is_honoured(random_map):
     assert sensing.lidar(pos, torch.zeros(4)).device.type == "cpu"
     assert sensing.line_of_sight(pos, pos).device.type == "cpu"
     assert all(t.device.type == "cpu" for t in sensing._tables.values())
+
+
+# ----- other pursuers in the range sensor (SPEC §3) ---------------------------------------------
+def sector_reference(rel_body: torch.Tensor) -> torch.Tensor:
+    """The ray nearest in angle to each body-frame direction [M, 3], by brute force over angles."""
+    unit = NEIGHBOUR_OFFSETS.double() / NEIGHBOUR_OFFSETS.double().norm(dim=-1, keepdim=True)
+    d = rel_body.double() / rel_body.double().norm(dim=-1, keepdim=True)
+    angles = torch.arccos((d[:, None, :] * unit[None]).sum(-1).clamp(-1, 1))
+    return angles.argmin(-1)
+
+
+@given(
+    st.floats(-math.pi, math.pi), st.floats(-math.pi / 2 + 0.05, math.pi / 2 - 0.05), st.floats(2.0, 25.0),
+    st.floats(-4.0, 4.0),
+)
+def test_a_teammate_is_read_in_its_directions_sector(azimuth, elevation, distance, yaw):
+    """In open space, a teammate at any direction (on a ray or between rays) and distance under the
+    range is read on the one ray nearest in angle to it, at its centre distance, and every other
+    ray keeps the obstacle reading."""
+    occ = torch.zeros(14, 14, 10, dtype=torch.bool)
+    sensing = Sensing(VoxelMap(occ))
+    me = torch.tensor([42.0, 42.0, 30.0])
+    rel_body = torch.tensor([math.cos(elevation) * math.cos(azimuth), math.cos(elevation) * math.sin(azimuth),
+                             math.sin(elevation)]) * distance
+    c, s = math.cos(yaw), math.sin(yaw)
+    rel_world = torch.tensor([c * rel_body[0] - s * rel_body[1], s * rel_body[0] + c * rel_body[1], rel_body[2]])
+    pos = torch.stack([me, me + rel_world])[None]  # [1 env, 2 pursuers, 3]
+    yaws = torch.tensor([[yaw, 0.0]])
+    reading = sensing.body_ranges(pos, yaws, torch.ones(1, 2, dtype=torch.bool))[0, 0]
+    ray = int(sector_reference(rel_body[None])[0])
+    assert reading[ray] == pytest.approx(distance / RANGE, abs=1e-5)
+    assert (torch.cat([reading[:ray], reading[ray + 1:]]) == 1.0).all()
+
+
+def test_a_teammate_behind_a_wall_dead_or_out_of_range_is_not_read():
+    occ = torch.zeros(16, 8, 6, dtype=torch.bool)
+    occ[10] = True  # a wall filling x in [60, 66)
+    sensing = Sensing(VoxelMap(occ))
+    me = torch.tensor([57.0, 21.0, 15.0])
+    cases = {
+        "in view": (me + torch.tensor([-10.0, 0.0, 0.0]), True, 10.0 / RANGE),
+        "behind the wall": (me + torch.tensor([12.0, 0.0, 0.0]), True, 1.0),
+        "dead": (me + torch.tensor([-10.0, 0.0, 0.0]), False, 1.0),
+        "out of range": (torch.tensor([3.0, 21.0, 15.0]), True, 1.0),  # 54 m away
+    }
+    behind = NEIGHBOUR_OFFSETS.tolist().index([-1, 0, 0])
+    ahead = NEIGHBOUR_OFFSETS.tolist().index([1, 0, 0])
+    for name, (other, alive, expected) in cases.items():
+        pos = torch.stack([me, other])[None]
+        reading = sensing.body_ranges(pos, torch.zeros(1, 2), torch.tensor([[True, alive]]))[0, 0]
+        ray = ahead if other[0] > me[0] else behind
+        assert reading[ray] == pytest.approx(expected, abs=1e-6), name
+    # ... and the observed LiDAR (the minimum with the obstacles) reads the wall, not the teammate.
+    pos = torch.stack([me, cases["behind the wall"][0]])[None]
+    observed = torch.minimum(sensing.lidar(pos, torch.zeros(1, 2)),
+                             sensing.body_ranges(pos, torch.zeros(1, 2), torch.ones(1, 2, dtype=torch.bool)))
+    assert observed[0, 0, ahead] == pytest.approx(3.0 / RANGE, abs=1e-5)

@@ -5,13 +5,14 @@ Reference: the same ``MultiAgentGAE`` with ``shifted=False``, which runs the cri
 and on ``"next"`` separately and so makes no assumption about the rollout layout.
 """
 
+import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from torchrl.collectors import Collector
 from torchrl.objectives import ValueEstimators
 
 from pursuit.builders import make_critic, make_env, make_loss, make_policy
-from pursuit.train import CONF_DIR, SHIFTED_VALID, train_keys_of
+from pursuit.train import CONF_DIR, SHIFTED_VALID, make_update, train_keys_of
 
 
 def collected_batch(max_steps: int):
@@ -71,3 +72,51 @@ def test_unplaceable_samples_are_marked_and_reach_the_loss():
     value = ("agents", "state_value")
     torch.testing.assert_close(fast[value][valid], reference[value][valid])
     assert SHIFTED_VALID in train_keys_of(loss)
+
+
+class _GradRecorder(torch.optim.SGD):
+    """An SGD at lr 0 that records the gradients it is stepped with."""
+
+    def __init__(self, params):
+        super().__init__(params, lr=0.0)
+        self.seen = None
+
+    def step(self, closure=None):
+        self.seen = [p.grad.clone() if p.grad is not None else None for g in self.param_groups for p in g["params"]]
+        return super().step(closure)
+
+
+def test_actor_and_critic_gradients_are_clipped_apart():
+    """make_update (the trainer's step) clips each network's gradient to max_grad_norm on its own:
+    with a clip between the two networks' norms, the larger one is scaled to the clip and the
+    smaller passes untouched. One clip over both would scale the smaller one down too."""
+    cfg, loss, data = collected_batch(max_steps=20)
+    data = shifted_advantages(loss, data)
+    batch = data.select(*train_keys_of(loss), strict=False).reshape(-1)[:256]
+    groups = {"actor": list(loss.actor_network_params.values(True, True)),
+              "critic": list(loss.critic_network_params.values(True, True))}
+
+    def norm(grads):
+        return float(torch.linalg.vector_norm(torch.stack([g.norm() for g in grads])))
+
+    # Unclipped reference gradients, network by network.
+    loss.zero_grad()
+    torch.manual_seed(1)  # the TanhNormal's entropy is estimated from samples
+    vals = loss(batch)
+    sum(vals[k] for k in ("loss_objective", "loss_critic", "loss_entropy")).backward()
+    reference = {name: [p.grad.clone() for p in ps] for name, ps in groups.items()}
+    loss.zero_grad()
+    ref_norm = {name: norm(g) for name, g in reference.items()}
+    big, small = sorted(ref_norm, key=ref_norm.get, reverse=True)
+    assert ref_norm[big] > 1.2 * ref_norm[small]
+    clip = (ref_norm[big] * ref_norm[small]) ** 0.5
+    optim = _GradRecorder(loss.parameters())
+    torch.manual_seed(1)
+    out = make_update(loss, optim, clip)(batch)
+    assert float(out["grad_norm"]) == pytest.approx(ref_norm["actor"], rel=1e-4)
+    assert float(out["critic_grad_norm"]) == pytest.approx(ref_norm["critic"], rel=1e-4)
+    seen = dict(zip([id(p) for g in optim.param_groups for p in g["params"]], optim.seen))
+    stepped = {name: [seen[id(p)] for p in ps] for name, ps in groups.items()}
+    assert norm(stepped[big]) == pytest.approx(clip, rel=1e-4)
+    for got, want in zip(stepped[small], reference[small]):
+        torch.testing.assert_close(got, want)

@@ -1,5 +1,6 @@
 """Actor / critic builders: shapes, bounds, shared parameters, and the GRU's recurrent replay."""
 
+import pytest
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
@@ -105,23 +106,48 @@ def test_init_std_sets_the_policy_scale_where_the_network_outputs_zero():
         assert torch.allclose(out["agents", "scale"], torch.full((8, N_AGENTS, 4), init_std))
 
 
-def test_guidance_prior_flies_along_guidance_within_the_bounds():
+@pytest.mark.parametrize("form", ["action", "pre_tanh"])
+def test_guidance_prior_flies_along_guidance_within_the_bounds(form):
     """A residual actor whose network outputs zero acts the prior's command: full speed along the
     guidance direction, scaled along it to the body-frame bounds (8, 4, 3 m/s), and a turn toward
-    it; 0.95 of full scale. Hand-computed: g = (0.6, 0, 0.8) -> v = 8 g = (4.8, 0, 6.4) -> scale
-    3 / 6.4 -> (2.25, 0, 3) m/s -> (0.28125, 0, 1) of the bounds; g = (0, 1, 0) -> (0, 4, 0) m/s
-    and yaw rate clip(2 * pi / 2) = 1; g = 0 -> no command."""
+    it. Hand-computed: g = (0.6, 0, 0.8) -> v = 8 g = (4.8, 0, 6.4) -> scale 3 / 6.4 -> (2.25, 0, 3)
+    m/s -> (0.28125, 0, 1) of the bounds; g = (0, 1, 0) -> (0, 4, 0) m/s and yaw rate
+    clip(2 * pi / 2) = 1; g = 0 -> no command. The action form is untrained (its last layer starts
+    at zero) and flies the command itself; the pre_tanh form, zeroed, flies 0.95 of it."""
     from pursuit.models import GuidancePrior
 
+    torch.manual_seed(0)
     prior = GuidancePrior(slice(41, 44), (8.0, 4.0, 3.0), yaw_gain=2.0)
-    actor = make_actor(model_cfg(), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
-    with torch.no_grad():
-        for p in actor.parameters():
-            p.zero_()
+    actor = make_actor(model_cfg(prior_form=form), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
+    if form == "pre_tanh":
+        with torch.no_grad():
+            for p in actor.parameters():
+                p.zero_()
     td = obs_td(3)
     guidance = torch.tensor([[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
     td["agents", "observation"][..., 41:44] = guidance.unsqueeze(1)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         action = actor(td)["agents", "action"]
-    expected = 0.95 * torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    expected = torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    expected = expected * (0.95 if form == "pre_tanh" else 1.0)
     torch.testing.assert_close(action, expected.unsqueeze(1).expand(3, N_AGENTS, 4), atol=1e-5, rtol=0)
+
+
+def test_residual_action_form_explores_the_configured_std_on_a_saturated_axis():
+    """With the command at full scale on v_z (g straight up) and on yaw, the sampled action's
+    std about its mean is model.explore_std in action units there as on every other axis: the
+    noise is added after the squash. (The pre_tanh form's std there is ~0.1 of its scale.)"""
+    from pursuit.models import GuidancePrior
+
+    torch.manual_seed(0)
+    prior = GuidancePrior(slice(41, 44), (8.0, 4.0, 3.0), yaw_gain=2.0)
+    actor = make_actor(model_cfg(explore_std=0.3), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
+    td = obs_td(20000)
+    td["agents", "observation"][..., 41:44] = torch.tensor([-0.6, 0.0, 0.8])  # behind and up
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        out = actor(td)
+    command = prior.command(td["agents", "observation"])
+    assert (command[..., 2] == 1.0).all() and (command[..., 3].abs() == 1.0).all()  # saturated
+    noise = out["agents", "action"] - command
+    torch.testing.assert_close(noise.std(dim=(0, 1)), torch.full((4,), 0.3), atol=0.01, rtol=0)
+    torch.testing.assert_close(noise.mean(dim=(0, 1)), torch.zeros(4), atol=0.01, rtol=0)

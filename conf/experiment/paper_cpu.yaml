@@ -1,35 +1,40 @@
 # @package _global_
-# The paper's experiment at CPU scale (docs/results.md): one run climbs the curriculum 1 -> 5 on
-# one core and keeps training at Stage 5 until its time limit. The same preset for every learned
-# baseline; only `baseline=` and `seed=` change between runs. Chosen once, before any run:
+# The paper's experiment at CPU scale (docs/results.md), the preset of record since 2026-12-21:
+# one run climbs the curriculum 1 -> 5 on one core and keeps training at Stage 5 until the frame
+# budget. The same preset for every learned baseline; only `baseline=` and `seed=` change between
+# runs. Every value below is chosen once, by the rule beside it, never on the record's seeds
+# (docs/training.md, "The preset of record", gives the measurements):
+# - one frame budget, 8 M frames (976 batches of 8,192): about the median of the fourteen
+#   time-limited runs of record (5.4-12.8 M frames in 70 minutes). Minutes are reported, not
+#   budgeted;
 # - promotion by success is the normal path: the recent training success (sampled actions, the
 #   last 200 episodes) reaching 0.75; a stage that does not get there in 1.5 M frames is left
-#   anyway (the fallback), so the climb ends by 6 M frames (~42 minutes at the ~2,400 frames/s of
-#   one quiet core; 68.6 minutes in the first run of record, on a loaded machine: docs/results.md);
-# - a constant lr (a schedule over total_frames would decay on a clock the time limit cuts);
-# - the residual actor (model.guidance_prior: the untrained policy flies the guidance at full
-#   speed and learning shapes the local control around it, the paper's planner/policy split):
-#   on this game the guidance alone scores 0.86 success at Stage 1 (docs/results.md), while
-#   policies trained from scratch sat at 0.2-0.4 training success after 50 minutes;
-# - model.init_std 0.1, by a rule set before any run with it: the largest initial std (of 1.0,
-#   0.3, 0.2, 0.1 before the tanh) at which the untrained residual actor's *sampled* actions keep
-#   two thirds of the guidance's greedy Stage-1 success (0.86). Sampled, 128 Stage-1 episodes:
-#   1.0 -> 0.00 success (every episode a collision), 0.3 -> 0.29, 0.2 -> 0.41, 0.1 -> 0.63; at 1.0
-#   training starts from a policy that never succeeds (docs/results.md);
-# - algorithm.entropy_coeff 0: with the default 0.01 the entropy bonus, not the return, moved the
-#   policy's std (the training entropy rose from -6.3 to -0.8 in the first 1.5 M frames of both
-#   first runs with init_std 0.1), and training success fell with it from 0.6-0.8 to ~0.4 at
-#   Stage 1, collisions from 0.2-0.4 to ~0.6 (docs/results.md); the residual prior and the initial
-#   std are the exploration, so the bonus is off, for every baseline alike;
-# - 70 minutes in all.
+#   anyway (the fallback), so the climb ends by 6 M frames;
+# - lr 3e-4 (torchrl's recipe) at the start, then adapted to the policy's KL per batch by
+#   rsl_rl's rule (train.lr_schedule=adaptive, desired_kl 0.01, its default): x1.5 under half of
+#   it, /1.5 over twice it. At a constant lr a Stage-5 run of this preset moved its policy by a
+#   KL of 0.005 a batch (clip fraction 0.05), a sixth of what the KL bound below allows;
+# - the residual actor in its action form (model.prior_form=action; SPEC §10): the mean is the
+#   guidance-following command plus residual_scale * tanh(net), the net's last layer starts at
+#   zero, so an untrained actor is exactly GUIDANCE (the paper's planner/policy split);
+# - model.residual_scale 1.0, by a geometric rule: from any command the residual can reach zero on
+#   every axis (stop, hold the heading), and from zero every action;
+# - model.explore_std, constant, in action units: the largest of 0.3, 0.2, 0.1, 0.05 at which the
+#   untrained actor's sampled actions keep two thirds of GUIDANCE's greedy Stage-1 success
+#   (benchmarks/prior_noise.py; the rule of the earlier preset's init_std, read in action units);
+# - algorithm.entropy_coeff 0: the std is a constant, so an entropy bonus has nothing to move;
+# - actor and critic gradients clipped apart at 1.0 (train.max_grad_norm, torchrl's recipe value);
+# - algorithm.target_kl 0.03: a batch's epochs stop at a minibatch whose policy is this far from the
+#   collecting one; Stable-Baselines3's rule, 1.5 x its usual target of 0.02.
 # The train log prints each promotion with its frame count, minutes and cause.
 defaults:
   - override /logger: csv
 
 train:
-  time_limit_min: 70
-  total_frames: 1000000000
-  lr_schedule: constant
+  time_limit_min: 0
+  total_frames: 8000000
+  lr_schedule: adaptive
+  desired_kl: 0.01
   threads: 1
   curriculum:
     start_stage: 1
@@ -39,6 +44,9 @@ train:
     stage_frames: 1500000
 model:
   guidance_prior: true
-  init_std: 0.1
+  prior_form: action
+  residual_scale: 1.0
+  explore_std: 0.2
 algorithm:
   entropy_coeff: 0.0
+  target_kl: 0.03

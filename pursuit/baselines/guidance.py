@@ -25,16 +25,15 @@ PROFILE = "lite"
 
 
 class GuidanceFollower(nn.Module):
-    """observation [..., obs_dim] -> action [..., 4] in the [-1, 1] action scale: the tanh of the
-    prior's pre-tanh offset at a zero residual, the greedy action of an untrained residual actor."""
+    """observation [..., obs_dim] -> action [..., 4] in the [-1, 1] action scale: the prior's
+    command, the greedy action of an untrained residual actor (``model.prior_form=action``)."""
 
     def __init__(self, prior: GuidancePrior):
         super().__init__()
         self.prior = prior
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        zero = observation.new_zeros(*observation.shape[:-1], 4)
-        return torch.tanh(self.prior(observation, zero))
+        return self.prior.command(observation)
 
 
 def make_guidance_policy(env_config, blocks, yaw_gain: float = 2.0) -> TensorDictModule:

@@ -60,10 +60,23 @@ class EnvConfig:
     max_speed: tuple[float, float, float] = (8.0, 4.0, 3.0)  # body-frame |v_x|, |v_y|, |v_z| bounds
     visibility_range: float = 60.0
     lidar_range: float = 30.0
+    # SPEC §3, a project choice: the LiDAR returns the nearest obstacle or other live pursuer in
+    # each ray's sector. False is the earlier sensor (obstacles only), which checkpoints trained
+    # before 2026-12-21 were trained on and are evaluated on (builders.config_from_yaml).
+    lidar_sees_pursuers: bool = True
     dt: float = 0.1
     max_steps: int = 3000
     evader_policy: str = "repulsive"  # repulsive | geodesic | random
     guidance: str = "geodesic"  # geodesic | euclidean
+    # How the geodesic guidance pulls a pursuer back onto its path's centre line (docs/planner.md,
+    # "Delay"). centring_length > 0 (m): the saturating pull, the lateral fraction of the speed
+    # tanh(|e| / length) at an offset e; 0: the linear pull unit(h + centring_gain e), the rule
+    # before 2026-12-21 (gain 1/m). Project choice by a rule (SPEC §10, stable under delay): the
+    # slope at the centre line, 1 / length, is the linear gain 0.5/m that keeps the loop stable
+    # at a two-step delay (its slowest mode 0.882 a step, GUIDANCE 0.750 there), and at large
+    # offsets the pull saturates as the old one did, so the turns keep their geometry: 2.0 m.
+    centring_gain: float = 1.0
+    centring_length: float = 2.0
     credit: str = "cgca"  # cgca | no_gate
     crash_terminates: bool = True
     team_crash_distance: float = 2.0
@@ -202,7 +215,10 @@ def _validate(cfg: EnvConfig) -> None:
         "frontier_cell_voxels",
         "shield_distance",
         "team_crash_distance",
+        "centring_gain",
     )
+    if cfg.centring_length < 0:
+        raise EnvConfigError(f"env.centring_length must be >= 0 m (0: the linear pull), got {cfg.centring_length}")
     for key in positive:
         if not getattr(cfg, key) > 0:
             raise EnvConfigError(f"env.{key} must be positive, got {getattr(cfg, key)}")

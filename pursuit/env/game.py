@@ -165,7 +165,14 @@ class Game:
 
     # ----- sensing and guidance -------------------------------------------------------------
     def lidar(self, state: GameState) -> torch.Tensor:
-        return self.sensing.lidar(state.pos, state.yaw)
+        """The observed LiDAR [E, N, 26]: obstacles, and the other live pursuers when
+        ``lidar_sees_pursuers`` (SPEC §3)."""
+        return self._with_bodies(self.sensing.lidar(state.pos, state.yaw), state.pos, state.yaw, state.alive)
+
+    def _with_bodies(self, lidar, pos, yaw, alive):
+        if not self.cfg.lidar_sees_pursuers:
+            return lidar
+        return torch.minimum(lidar, self.sensing.body_ranges(pos, yaw, alive))
 
     def gate_closed(self, state: GameState) -> torch.Tensor | None:
         """bool [E]: the training visibility gate withholds sightings (explored ratio <= tau and
@@ -188,7 +195,8 @@ class Game:
         """World-frame unit guidance [E, N, 3] toward the goal: geodesic first leg or straight line."""
         goal = self.goal(state)
         if self.cfg.guidance == "geodesic":
-            return self.planner.direction(state.pos, goal)
+            return self.planner.direction(state.pos, goal, gain=self.cfg.centring_gain,
+                                          length=self.cfg.centring_length)
         return self.planner.euclidean_direction(state.pos, goal)
 
     def observe(self, state: GameState, lidar=None, guidance=None):
@@ -277,6 +285,11 @@ class Game:
             dist, capture = dyn.capture_flags(pos, ev_pos, alive0, self.capture_radius)
             crash = ev["crash"]
             alive = alive0 & ~crash
+        with self._phase("sensing"):
+            # The shield above reads the obstacles alone (it is the obstacle clearance of SPEC §6);
+            # the observation's LiDAR also returns the teammates still flying after this step.
+            lidar = self._with_bodies(lidar, pos, yaw, alive)
+        with self._phase("dynamics"):
             vis3 = visible.unsqueeze(-1)
             since = torch.where(visible, 0, (s.since_seen + 1).clamp(max=NEVER_SEEN))
         with self._phase("guidance"):

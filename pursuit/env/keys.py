@@ -18,6 +18,7 @@ INFO = "info"
 EXPLORED = (INFO, "explored_ratio")
 # Model internals
 LOC, SCALE = (GROUP, "loc"), (GROUP, "scale")
+RESIDUAL = (GROUP, "residual")  # the residual actor's network output, before its tanh
 FEATURES = (GROUP, "features")
 HIDDEN = (GROUP, "rnn_hidden")
 VALUE = (GROUP, "state_value")
