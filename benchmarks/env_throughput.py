@@ -94,6 +94,9 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--no-vmas", action="store_true", help="skip VMAS (e.g. where it is not installed)")
     parser.add_argument("--map", default="stage5")
+    parser.add_argument("--sensing-cost", action="store_true",
+                        help="also time the obstacle-only LiDAR (env.lidar_sees_pursuers=false) in the "
+                             "same rounds and print what sensing the teammates costs")
     args = parser.parse_args(argv)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
@@ -119,16 +122,28 @@ def main(argv=None) -> int:
             vmas_env.set_seed(0)
         # Alternate the two envs over a few rounds and keep each one's best round, so that a burst
         # of load from other processes penalises neither side alone.
-        ours = theirs = 0.0
+        blind = None
+        if args.sensing_cost:
+            blind = PursuitEnv({"map": args.map, "lidar_sees_pursuers": False}, num_envs=num_envs,
+                               device=device)
+            blind.set_seed(0)
+        ours = theirs = without = 0.0
         for _ in range(args.rounds):
             ours = max(ours, _time_env(env, args.steps, args.warmup, device))
             if vmas_env is not None:
                 theirs = max(theirs, _time_env(vmas_env, args.steps, args.warmup, device))
+            if blind is not None:
+                without = max(without, _time_env(blind, args.steps, args.warmup, device))
         theirs = theirs or None
         split, step_s = _phase_split(env, max(args.steps // 2, 5), device)
         state_bytes = state_bytes_per_env(env.state)
         del env, vmas_env
         rows.append((num_envs, ours, theirs))
+        if blind is not None:
+            print(f"\nnum_envs {num_envs:>6}: obstacle-only LiDAR {without:12,.0f} env-steps/s; sensing the "
+                  f"teammates costs {1 - ours / without:.1%} of it"
+                  + (f" (ratio to VMAS without it {without / theirs:.2f})" if theirs else ""))
+            del blind
         ratio = f"{ours / theirs:6.2f}" if theirs else "   n/a"
         vm = f"{theirs:12,.0f}" if theirs else "         n/a"
         print(

@@ -120,7 +120,8 @@ def deterministic_actor(policy) -> nn.Module:
             raise ExportError(f"the residual actor's distribution is {dist.distribution_class.__name__}, "
                               "not IndependentNormal")
         action_dim = net[-1].out_features
-        head = _DeterministicHead(net, action_dim, -torch.ones(action_dim), torch.ones(action_dim), False, 1.0,
+        ones = torch.ones(action_dim)
+        head = _DeterministicHead(net, action_dim, -ones, ones, False, 1.0,
                                   residual=copy.deepcopy(residuals[0]).cpu())
         if grus:
             return GRUActorExport(copy.deepcopy(grus[0].gru), head).cpu().eval()

@@ -212,3 +212,55 @@ def summarise_by(table: EpisodeTable, key: str = "setting", **kwargs) -> dict[st
     """`summarise` for each distinct value of `key`, in first-appearance order."""
     order = list(dict.fromkeys(table[key].tolist()))
     return {k: summarise(select(table, table[key] == k), **kwargs) for k in order}
+
+
+def paired_difference(
+    table: EpisodeTable,
+    reference: EpisodeTable,
+    metric: str = "success",
+    *,
+    n_boot: int = 2000,
+    confidence: float = 0.95,
+    rng_seed: int = 0,
+) -> dict:
+    """``metric`` of ``table`` minus that of ``reference`` on the same spawns (SPEC §9, paired).
+
+    Rows are matched on (setting, seed, episode): the same evaluation seed and episode index start
+    from the same spawn whatever the policy. The difference is the mean over the matched episodes of
+    the per-episode difference; the CI is a percentile bootstrap over matched pairs, stratified by
+    evaluation seed, so both sides of a pair are always drawn together (a paired CI is narrower
+    than the difference of two independent CIs whenever the two policies agree on hard spawns).
+    Unmatched rows are ignored and counted."""
+    if metric not in RATE_METRICS + MEAN_METRICS:
+        raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
+
+    def keyed(t):
+        return {(str(s), int(seed), int(ep)): float(v)
+                for s, seed, ep, v in zip(t["setting"], t["seed"], t["episode"], t[metric])}
+
+    a, b = keyed(table), keyed(reference)
+    keys = sorted(set(a) & set(b))
+    if not keys:
+        raise EpisodeTableError(
+            "the two tables share no (setting, seed, episode); evaluate both on the same seeds"
+        )
+    diff = np.array([a[k] - b[k] for k in keys])
+    seeds = np.array([k[1] for k in keys])
+    rng = np.random.default_rng(rng_seed)
+    groups = [np.flatnonzero(seeds == s) for s in np.unique(seeds)]
+    boot = np.zeros(n_boot)
+    for g in groups:
+        boot += diff[g[rng.integers(0, len(g), size=(n_boot, len(g)))]].sum(axis=1)
+    boot /= len(diff)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(boot, [alpha, 1.0 - alpha])
+    return {
+        "metric": metric,
+        "mean": float(diff.mean()),
+        "ci_low": float(low),
+        "ci_high": float(high),
+        "pairs": len(keys),
+        "unmatched": len(a) + len(b) - 2 * len(keys),
+        "table_mean": float(np.mean([a[k] for k in keys])),
+        "reference_mean": float(np.mean([b[k] for k in keys])),
+    }

@@ -158,7 +158,8 @@ def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu"
             in_keys=[head_key],
             out_keys=[LOC, SCALE],
         )
-        tail = None if prior is None else TensorDictModule(prior.to(device), in_keys=[OBS, LOC], out_keys=[LOC])
+        tail = None if prior is None else TensorDictModule(prior.to(device), in_keys=[OBS, LOC],
+                                                           out_keys=[LOC])
     modules = [head] + ([tail] if tail is not None else [])
     if model_cfg.name == "gru":
         modules.insert(0, AgentsGRU(obs_dim, model_cfg.gru_hidden, model_cfg.gru_layers, device))

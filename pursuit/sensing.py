@@ -53,6 +53,26 @@ def _quarter_turn_permutations() -> torch.Tensor:
     return torch.tensor(perms, dtype=torch.long)
 
 
+def _ray_of_offset() -> torch.Tensor:
+    """[27]: the ray index of the neighbour offset (a, b, c) at (a + 1) * 9 + (b + 1) * 3 + c + 1
+    (the centre, never asked for, maps to ray 0)."""
+    table = torch.zeros(27, dtype=torch.long)
+    for ray, (a, b, c) in enumerate(NEIGHBOUR_OFFSETS.tolist()):
+        table[(a + 1) * 9 + (b + 1) * 3 + c + 1] = ray
+    return table
+
+
+def _team_pairs(n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """others[i] = the n - 1 indices other than i; pair_of[i, k] = the index, among the unordered
+    pairs of ``torch.triu_indices(n, n, 1)``, of the pair {i, others[i, k]}."""
+    others = torch.tensor([[j for j in range(n) if j != i] for i in range(n)], dtype=torch.long)
+    first, second = torch.triu_indices(n, n, 1)
+    index = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(first, second))}
+    pair_of = torch.tensor([[index[(min(i, j), max(i, j))] for j in row] for i, row in enumerate(others.tolist())],
+                           dtype=torch.long)
+    return others, pair_of
+
+
 class Sensing:
     """LiDAR and line of sight for one map, from tables built once and cached (docs/sensing.md).
 
@@ -109,6 +129,7 @@ class Sensing:
         far_plane = tables["far_plane"].clone()
         far_plane[0] = math.inf
         self._tables = {**tables, "far_plane": far_plane, **self._constants()}
+        self._pairs: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
         self.to(device)
 
     def _cache_problem(self, tables) -> str | None:
@@ -162,7 +183,8 @@ class Sensing:
             "perm": _quarter_turn_permutations(),
             "ray_basis_t": ray_basis.transpose(1, 2).contiguous(),
             "int_weights": torch.tensor(NEIGHBOUR_WEIGHTS, dtype=torch.int32)[:, None, None],
-            "unit_rays": UNIT_RAYS.float(),
+            "inv_sqrt_k": torch.tensor([1.0, 2.0, 3.0]).rsqrt(),
+            "ray_of_offset": _ray_of_offset(),
         }
 
     def to(self, device: str | torch.device) -> Sensing:
@@ -172,6 +194,7 @@ class Sensing:
         for name, t in self._tables.items():
             setattr(self, f"_{name}", t)
         self._los_radius = round((self._los_lut.numel() ** (1 / 3) - 1) / 2)
+        self._pairs = {}
         return self
 
     @property
@@ -312,23 +335,40 @@ class Sensing:
         A dead sensor reads 1 on every ray (its LiDAR reading is what the env keeps for it)."""
         pos = self._points(pos, "pos")
         n = pos.shape[-2]
-        rel = pos.unsqueeze(-3) - pos.unsqueeze(-2)  # [..., i, j, 3]: from i to j
+        others, pair_of = self._team_pairs(n)
+        # Line of sight once per unordered pair (it is symmetric): [..., P] -> [..., i, others].
+        first, second = torch.triu_indices(n, n, 1, device=self.device)
+        sight = self.line_of_sight(pos[..., first, :], pos[..., second, :])[..., pair_of]
+        rel = pos[..., others, :] - pos.unsqueeze(-2)  # [..., i, n - 1, 3]: from i to each other
         dist = rel.norm(dim=-1)
         psi = torch.as_tensor(yaw, device=self.device, dtype=pos.dtype).unsqueeze(-1)
         c, s = torch.cos(psi), torch.sin(psi)
         # Into i's yaw frame (the rays are yaw-rotated only, as in lidar()).
-        bx = c * rel[..., 0] + s * rel[..., 1]
-        by = -s * rel[..., 0] + c * rel[..., 1]
-        body = torch.stack([bx, by, rel[..., 2]], -1)
-        rays = self._unit_rays if pos.dtype == torch.float32 else self._unit_rays.to(pos.dtype)
-        sector = (body @ rays.T).argmax(-1)  # [..., i, j]
+        body = torch.stack([c * rel[..., 0] + s * rel[..., 1], c * rel[..., 1] - s * rel[..., 0], rel[..., 2]], -1)
+        sector = self._nearest_ray(body)  # [..., i, n - 1]
         alive = alive.to(self.device, torch.bool)
-        others = ~torch.eye(n, dtype=torch.bool, device=self.device)
-        seen = (others & alive.unsqueeze(-2) & alive.unsqueeze(-1) & (dist < self.lidar_range)
-                & self.line_of_sight(pos.unsqueeze(-2).expand_as(rel), pos.unsqueeze(-3).expand_as(rel)))
-        reading = torch.where(seen, dist / self.lidar_range, torch.ones_like(dist))
+        seen = alive[..., others] & alive.unsqueeze(-1) & (dist < self.lidar_range) & sight
+        reading = dist.div_(self.lidar_range).masked_fill_(~seen, 1.0)
         out = torch.ones(*reading.shape[:-1], NUM_RAYS, dtype=pos.dtype, device=self.device)
         return out.scatter_reduce_(-1, sector, reading, reduce="amin")
+
+    def _nearest_ray(self, v: torch.Tensor) -> torch.Tensor:
+        """The ray [...] nearest in angle to each direction v [..., 3] (in the rays' frame), in
+        closed form instead of 26 dot products: a ray is sign(v) on a set of k axes, and its cosine
+        with v is (sum of |v| over the set) / sqrt(k), so the best set of each size is the k largest
+        |v_i|; the best of the three sizes wins."""
+        a = v.abs()
+        top = a.sort(-1, descending=True).values
+        score = top.cumsum(-1) * self._inv_sqrt_k  # [..., 3]: the best cosine (times |v|) per size
+        threshold = top.gather(-1, score.argmax(-1, keepdim=True))
+        axis = (a >= threshold).to(torch.long) * torch.sign(v).to(torch.long)  # [..., 3] in {-1, 0, 1}
+        code = (axis[..., 0] + 1) * 9 + (axis[..., 1] + 1) * 3 + (axis[..., 2] + 1)
+        return self._ray_of_offset[code]
+
+    def _team_pairs(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        if n not in self._pairs:
+            self._pairs[n] = tuple(t.to(self.device) for t in _team_pairs(n))
+        return self._pairs[n]
 
     def line_of_sight(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         """bool [...]: |a - b| <= visibility_range and the segment between the centres of the voxels

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from torchrl.envs import TransformedEnv
 
 from pursuit.env import PursuitEnv
+from pursuit.env.config import EnvConfig
 from pursuit.env.dynamics import pursuer_events
 from pursuit.env.layout import OBS_LAYOUT
 from pursuit.env.tables import MapTables
@@ -113,10 +114,12 @@ def _stage5():
     return m, Planner(m), MapTables(m, visibility_range=60.0)
 
 
-def test_guidance_walks_on_the_stage5_map_keep_the_shield_distance():
+@pytest.mark.parametrize("length", [EnvConfig.centring_length, 0.0], ids=["saturating", "linear"])
+def test_guidance_walks_on_the_stage5_map_keep_the_shield_distance(length):
     """Walkers start at voxel centres and fly 0.8 m steps (8 m/s x 0.1 s) along `direction` to a
     far goal: none comes within the default shield distance of an obstacle before its goal is one
-    voxel away (the last leg aims straight at the goal)."""
+    voxel away (the last leg aims straight at the goal), under the env's default pull and the
+    linear one of 1/m."""
     m, planner, tables = _stage5()
     gen = torch.Generator().manual_seed(1)
     comp = m.largest_free_component().nonzero()
@@ -128,7 +131,8 @@ def test_guidance_walks_on_the_stage5_map_keep_the_shield_distance():
         done |= (tables.voxel_of(pos) - tables.voxel_of(dst)).abs().amax(-1) <= 1
         if done.all():
             break
-        pos = torch.where(done[:, None], pos, pos + 0.8 * planner.direction(pos, dst))
+        leg = planner.direction(pos, dst, gain=1.0, length=length)
+        pos = torch.where(done[:, None], pos, pos + 0.8 * leg)
         closest = torch.where(done, closest, torch.minimum(closest, tables.clearance(pos)))
     assert done.all(), "some walkers never reached their goal"
     assert closest.min() > 2.2, f"a walk came {closest.min():.2f} m from an obstacle"

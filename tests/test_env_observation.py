@@ -72,7 +72,9 @@ def test_blocks_hold_what_they_claim():
     # The LiDAR reads the obstacles and the live teammates (SPEC §3), the nearer in each sector.
     lidar = torch.minimum(sensing.lidar(s.pos, s.yaw), sensing.body_ranges(s.pos, s.yaw, s.alive))
     assert torch.allclose(block(obs, "lidar"), lidar, atol=atol)
-    guidance = to_body(planner.direction(s.pos, _expected_goal(env, s)), s.yaw)
+    cfg = env.config
+    leg = planner.direction(s.pos, _expected_goal(env, s), gain=cfg.centring_gain, length=cfg.centring_length)
+    guidance = to_body(leg, s.yaw)
     assert torch.allclose(block(obs, "guidance"), guidance, atol=atol)
     assert torch.equal(block(obs, "agent_id"), torch.eye(N).expand(6, N, N))
     imu = torch.stack((torch.sin(s.yaw), torch.cos(s.yaw), s.yaw_rate / 0.8), -1)
@@ -123,10 +125,11 @@ def test_tracking_guidance_follows_own_sighting_only():
     s.seen_pos[:, 0] = s.evader_pos
     obs, _ = env.game.observe(s)
     m, planner, _ = _shared()
-    expected0 = to_body(planner.direction(s.pos[:, 0], s.evader_pos), s.yaw[:, 0])
+    pull = {"gain": env.config.centring_gain, "length": env.config.centring_length}
+    expected0 = to_body(planner.direction(s.pos[:, 0], s.evader_pos, **pull), s.yaw[:, 0])
     assert torch.allclose(block(obs, "guidance")[:, 0], expected0, atol=1e-5)
     frontier1 = env.game.tables.goal_points[s.goal_cell[:, 1]]
-    expected1 = to_body(planner.direction(s.pos[:, 1], frontier1), s.yaw[:, 1])
+    expected1 = to_body(planner.direction(s.pos[:, 1], frontier1, **pull), s.yaw[:, 1])
     assert torch.allclose(block(obs, "guidance")[:, 1], expected1, atol=1e-5)
     # Pursuer 1 has no sighting of its own: its target channels stay empty, mode 0, delay 1.
     assert torch.equal(block(obs, "target_dp")[:, 1], torch.zeros(2, 3))

@@ -12,6 +12,7 @@ from pursuit.metrics import (
     EpisodeTableError,
     concat_tables,
     make_table,
+    paired_difference,
     read_csv,
     summarise,
     summarise_by,
@@ -129,3 +130,32 @@ def test_bad_tables_fail_with_one_clear_error(tmp_path):
         make_table({"seed": [0]})
     with pytest.raises(EpisodeTableError, match="cannot read"):
         read_csv(tmp_path / "missing.csv")
+
+
+def test_paired_difference_matches_spawns_and_its_ci_is_the_paired_bootstrap():
+    """Two policies on 400 spawns that fail on the same hard spawns: the paired difference is the
+    mean of per-spawn differences, its CI matches scipy's percentile bootstrap of those differences
+    (one seed), and it is much narrower than the two independent CIs' span."""
+    rng = np.random.default_rng(0)
+    hard = rng.random(400) < 0.4
+    ref = ~hard
+    better = ref.copy()
+    better[np.flatnonzero(hard)[:24]] = True  # wins 24 of the hard spawns, loses none
+    a, b = table_from([7] * 400, better), table_from([7] * 400, ref)
+    # Shuffle the reference's rows: matching is by (setting, seed, episode), not by row order.
+    order = rng.permutation(400)
+    b = {k: v[order] for k, v in b.items()}
+    d = paired_difference(a, b, "success", n_boot=4000)
+    assert d["mean"] == pytest.approx(24 / 400) and d["pairs"] == 400 and d["unmatched"] == 0
+    want = stats.bootstrap((better.astype(float) - ref.astype(float),), np.mean, n_resamples=4000,
+                           method="percentile", random_state=0).confidence_interval
+    assert d["ci_low"] == pytest.approx(want.low, abs=0.006)
+    assert d["ci_high"] == pytest.approx(want.high, abs=0.006)
+    assert d["ci_low"] > 0  # a paired test sees the 6-point gain; independent CIs overlap
+    lone = summarise(a, n_boot=4000)["metrics"]["success"]
+    assert lone["ci_high"] - lone["ci_low"] > 1.5 * (d["ci_high"] - d["ci_low"])
+
+
+def test_paired_difference_refuses_tables_without_shared_spawns():
+    with pytest.raises(EpisodeTableError, match="share no"):
+        paired_difference(table_from([0, 0], [1, 0]), table_from([1, 1], [1, 0]))

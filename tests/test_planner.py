@@ -313,3 +313,21 @@ def test_any_leading_shape_and_bad_input(case):
     assert not planner.distance(nan, dst[0, :2]).isfinite().any()  # NaN in, no crash, nothing finite out
     with pytest.raises(PlannerInputError, match=r"\[\.\.\., 3\]"):
         planner.distance(torch.zeros(4, 2), torch.zeros(4, 2))
+
+
+@pytest.mark.parametrize("offset", [0.3, 1.2, 2.9])
+def test_the_saturating_pull_is_tanh_of_the_offset_and_the_linear_one_is_proportional(tmp_path, offset):
+    """In a straight open corridor, past a voxel's centre and `offset` m off the centre line, the
+    leg's lateral part is tanh(offset / L) of its length under the saturating pull (length L) and
+    k offset / sqrt(1 + (k offset)^2) under the linear one (gain k), toward the line."""
+    free = VoxelMap(torch.zeros(24, 1, 1, dtype=torch.bool), voxel_size=VOXEL)  # one hop: +x
+    planner = Planner(free, cache_dir=tmp_path)
+    src = centres([[2, 0, 0]]) + torch.tensor([[1.0, offset, 0.0]])  # 1 m past the centre along +x
+    dst = centres([[22, 0, 0]])
+    for length in (2.0, 3.5):
+        leg = planner.direction(src, dst, length=length)[0]
+        assert float(leg[0]) > 0 and float(leg[2]) == pytest.approx(0.0, abs=1e-6)
+        assert float(-leg[1]) == pytest.approx(math.tanh(offset / length), abs=1e-5)
+    for gain in (1.0, 0.4):
+        leg = planner.direction(src, dst, gain=gain)[0]
+        assert float(-leg[1]) == pytest.approx(gain * offset / math.hypot(1.0, gain * offset), abs=1e-5)

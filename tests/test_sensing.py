@@ -360,7 +360,8 @@ def test_a_teammate_is_read_in_its_directions_sector(azimuth, elevation, distanc
     rel_body = torch.tensor([math.cos(elevation) * math.cos(azimuth), math.cos(elevation) * math.sin(azimuth),
                              math.sin(elevation)]) * distance
     c, s = math.cos(yaw), math.sin(yaw)
-    rel_world = torch.tensor([c * rel_body[0] - s * rel_body[1], s * rel_body[0] + c * rel_body[1], rel_body[2]])
+    rel_world = torch.tensor([c * rel_body[0] - s * rel_body[1], s * rel_body[0] + c * rel_body[1],
+                              rel_body[2]])
     pos = torch.stack([me, me + rel_world])[None]  # [1 env, 2 pursuers, 3]
     yaws = torch.tensor([[yaw, 0.0]])
     reading = sensing.body_ranges(pos, yaws, torch.ones(1, 2, dtype=torch.bool))[0, 0]

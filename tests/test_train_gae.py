@@ -82,7 +82,8 @@ class _GradRecorder(torch.optim.SGD):
         self.seen = None
 
     def step(self, closure=None):
-        self.seen = [p.grad.clone() if p.grad is not None else None for g in self.param_groups for p in g["params"]]
+        params = [p for g in self.param_groups for p in g["params"]]
+        self.seen = [p.grad.clone() if p.grad is not None else None for p in params]
         return super().step(closure)
 
 

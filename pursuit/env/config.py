@@ -218,7 +218,9 @@ def _validate(cfg: EnvConfig) -> None:
         "centring_gain",
     )
     if cfg.centring_length < 0:
-        raise EnvConfigError(f"env.centring_length must be >= 0 m (0: the linear pull), got {cfg.centring_length}")
+        raise EnvConfigError(
+            f"env.centring_length must be >= 0 m (0: the linear pull), got {cfg.centring_length}"
+        )
     for key in positive:
         if not getattr(cfg, key) > 0:
             raise EnvConfigError(f"env.{key} must be positive, got {getattr(cfg, key)}")
