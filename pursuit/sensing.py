@@ -68,8 +68,8 @@ def _team_pairs(n: int) -> tuple[torch.Tensor, torch.Tensor]:
     others = torch.tensor([[j for j in range(n) if j != i] for i in range(n)], dtype=torch.long)
     first, second = torch.triu_indices(n, n, 1)
     index = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(first, second))}
-    pair_of = torch.tensor([[index[(min(i, j), max(i, j))] for j in row] for i, row in enumerate(others.tolist())],
-                           dtype=torch.long)
+    rows = others.tolist()
+    pair_of = torch.tensor([[index[(min(i, j), max(i, j))] for j in row] for i, row in enumerate(rows)])
     return others, pair_of
 
 
@@ -344,7 +344,8 @@ class Sensing:
         psi = torch.as_tensor(yaw, device=self.device, dtype=pos.dtype).unsqueeze(-1)
         c, s = torch.cos(psi), torch.sin(psi)
         # Into i's yaw frame (the rays are yaw-rotated only, as in lidar()).
-        body = torch.stack([c * rel[..., 0] + s * rel[..., 1], c * rel[..., 1] - s * rel[..., 0], rel[..., 2]], -1)
+        x, y, z = rel.unbind(-1)
+        body = torch.stack([c * x + s * y, c * y - s * x, z], -1)
         sector = self._nearest_ray(body)  # [..., i, n - 1]
         alive = alive.to(self.device, torch.bool)
         seen = alive[..., others] & alive.unsqueeze(-1) & (dist < self.lidar_range) & sight
