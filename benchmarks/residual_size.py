@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/residual_size.py models/ours_lite_s0 [models/... ...] [--envs 64 --steps 400]
 
-The learned baselines of ``+experiment=paper_cpu`` are residual actors: their loc is the guidance
-prior's command plus the network's output (docs/evaluation.md, GUIDANCE). On the Stage-5 `main`
+The learned baselines of ``+experiment=paper_cpu`` are residual actors: their mean is the guidance
+prior's command plus the network's residual (docs/training.md, "Residual actor"). On the Stage-5 `main`
 game, with the trained policy's greedy actions driving, this records at every live step the
 policy's action and the one GUIDANCE (``pursuit.baselines.guidance``) takes on the same observation,
 and prints, per action component (v_x, v_y, v_z, yaw rate, in the [-1, 1] action scale), the mean
@@ -38,14 +38,17 @@ def residual_size(path: str, setting, envs: int, steps: int, seed: int) -> tuple
     policy = source.make_policy(env, env_cfg)
     prior = make_guidance_policy(env_cfg, observation_blocks(source.config),
                                  source.config.model.prior_yaw_gain)
+    # A pre_tanh actor's prior flew 0.95 of the command (models.GuidancePrior.saturation).
+    scale = 0.95 if source.config.model.prior_form == "pre_tanh" else 1.0
     diffs = []
     td = env.reset()
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
             td = policy(td)
-            guided = prior(TensorDict({OBS: td[OBS]}, batch_size=td.batch_size))[ACTION]
+            guided = prior(TensorDict({OBS: td[OBS]}, batch_size=td.batch_size))[ACTION] * scale
             alive = td[AGENT_INFO + ("alive",)].squeeze(-1)  # the env writes it every step
-            diffs.append((td[ACTION] - guided).abs()[alive])
+            # The action form's greedy action is an unclipped mean; the env flies its clip.
+            diffs.append((td[ACTION].clamp(-1.0, 1.0) - guided).abs()[alive])
             td = env.step_and_maybe_reset(td)[1]
     d = torch.cat(diffs)
     return d.mean(0), (d > 0.25).float().mean(0)

@@ -23,6 +23,12 @@
 #   untrained actor's sampled actions keep two thirds of GUIDANCE's greedy Stage-1 success
 #   (benchmarks/prior_noise.py; the rule of the earlier preset's init_std, read in action units);
 # - algorithm.entropy_coeff 0: the std is a constant, so an entropy bonus has nothing to move;
+# - env.reward.lambda_explore 0, the paper's reward (SPEC §6): the coverage term was added for
+#   policies that learned to search from scratch; the residual actor's prior searches already
+#   (the frontier goals of its guidance). With the coverage weight of 10 a first run of this
+#   preset raised its training return (1.8 -> 2.6-2.9 an episode) while its training success fell
+#   (0.57 -> 0.52) and collisions rose, and after 1.6 M Stage-1 frames its greedy Stage-5 success
+#   was 0.430 against GUIDANCE's 0.760 on the same 200 development spawns (evaluation seed 100);
 # - actor and critic gradients clipped apart at 1.0 (train.max_grad_norm, torchrl's recipe value);
 # - algorithm.target_kl 0.03: a batch's epochs stop at a minibatch whose policy is this far from the
 #   collecting one; Stable-Baselines3's rule, 1.5 x its usual target of 0.02.
@@ -42,6 +48,9 @@ train:
     promote_success: 0.75
     window: 200
     stage_frames: 1500000
+env:
+  reward:
+    lambda_explore: 0.0
 model:
   guidance_prior: true
   prior_form: action
