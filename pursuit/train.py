@@ -175,8 +175,10 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
             for _ in range(cfg.train.num_epochs * n_minibatches):
                 training_tds.append(update(replay_buffer.sample()))
                 # algorithm.target_kl: the batch's epochs stop once a minibatch's policy has moved
-                # this far from the collecting one (the KL is measured before that step).
-                if target_kl is not None and float(training_tds[-1]["kl_approx"]) > target_kl:
+                # this far from the collecting one (measured before that step). torchrl's kl_approx
+                # is the k1 estimate mean(log pi_old - log pi), which a minibatch can draw below
+                # zero; its magnitude is what the bound reads.
+                if target_kl is not None and abs(float(training_tds[-1]["kl_approx"])) > target_kl:
                     break
         if isinstance(scheduler.lr_lambdas[0], KLAdaptiveFactor):
             scheduler.lr_lambdas[0].update(float(torch.stack([t["kl_approx"] for t in training_tds]).mean()))

@@ -136,8 +136,10 @@ def test_mismatched_checkpoint_is_one_line(monkeypatch, capsys, sweep, tmp_path)
 # A GRU's hidden state lives in the collector's carrier, a gated stage's step counters in the
 # VisibilityGate: the second case needs both restored.
 @pytest.mark.parametrize("extra", [(), ("model=gru", "model.gru_hidden=16", "train.minibatch_size=32",
-                                        "train.curriculum.start_stage=3", "train.curriculum.final_stage=5")],
-                         ids=["mlp", "gru-gated"])
+                                        "train.curriculum.start_stage=3", "train.curriculum.final_stage=5"),
+                                   ("model.guidance_prior=true", "train.lr_schedule=adaptive",
+                                    "algorithm.target_kl=0.05")],
+                         ids=["mlp", "gru-gated", "residual-adaptive"])
 def test_resumed_run_equals_unbroken_run(tmp_path, extra):
     """Killed after a checkpoint and resumed from it, a run ends bit for bit where the unbroken one
     does, although neither resets its episodes at the checkpoint (the running ones continue)."""
@@ -157,6 +159,24 @@ def test_resumed_run_equals_unbroken_run(tmp_path, extra):
     # and training did change the weights, so the equality above is not vacuous
     first = load_checkpoint(tmp_path / "unbroken" / "checkpoints" / "iter_0000002.pt")
     assert any(not torch.equal(v, first["policy"][k]) for k, v in a["policy"].items())
+
+
+def test_the_kl_bound_stops_the_epochs_and_the_adaptive_lr_follows_the_kl(tmp_path):
+    """algorithm.target_kl: with a bound no update can stay under, each batch stops after the
+    second minibatch step (the first is measured before any step, at KL 0); without it every
+    planned step runs. lr_schedule=adaptive moves the lr by 1.5x per batch, down past twice
+    train.desired_kl and up under half of it."""
+    base = ["train.total_frames=512", "model.guidance_prior=true"]  # 4 batches of 4 x 2 minibatches
+    train(make_cfg(*base, "algorithm.target_kl=1e-12"), tmp_path / "bounded")
+    assert scalars(tmp_path / "bounded", "train/update_fraction") == [2 / 4] * 4
+    train(make_cfg(*base), tmp_path / "free")
+    assert scalars(tmp_path / "free", "train/update_fraction") == [1.0] * 4
+    for desired, factor in ((1e-12, 1 / 1.5), (1e3, 1.5)):
+        job = tmp_path / f"adaptive_{desired}"
+        adaptive = ["train.lr_schedule=adaptive", f"train.desired_kl={desired}", "train.lr=1e-4"]
+        train(make_cfg(*base, *adaptive), job)
+        lrs = scalars(job, "train/lr")
+        assert lrs == pytest.approx([1e-4 * factor ** (i + 1) for i in range(4)], rel=1e-6)
 
 
 def test_an_lr_given_with_resume_takes_effect(tmp_path):
