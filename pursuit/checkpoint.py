@@ -154,6 +154,37 @@ def check_compatible(payload: dict, current: dict, path: str | Path = "checkpoin
             )
 
 
+# What a resumed run cannot change: the checkpoint's weights, curriculum and random state were made
+# under these, so an override would be recorded in the run's config without having happened.
+# Everything else (lr, frames, time limit, PPO coefficients, logging) is applied on resume.
+FIXED_ON_RESUME = ("seed", "baseline", "env", "model", "algorithm.name", "algorithm.critic",
+                   "algorithm.value_norm", "train.num_envs", "train.rollout_steps",
+                   "train.curriculum.start_stage")
+
+
+def resume_conflict(stored, current, path: str | Path = "checkpoint") -> None:
+    """Raise CheckpointError naming the first key of ``FIXED_ON_RESUME`` on which the run's config
+    (``current``) differs from the checkpoint's (``stored``, both omegaconf configs)."""
+    from omegaconf import OmegaConf
+
+    def leaves(node, prefix):
+        value = OmegaConf.select(node, prefix)
+        if OmegaConf.is_dict(value):
+            for key in value:
+                yield from leaves(node, f"{prefix}.{key}")
+        else:
+            yield prefix, OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+
+    for fixed in FIXED_ON_RESUME:
+        before = dict(leaves(stored, fixed))
+        for key, now in leaves(current, fixed):
+            if key in before and before[key] != now:
+                raise CheckpointError(
+                    f"checkpoint {path} was trained with {key}={before[key]!r} and a resume cannot change "
+                    f"it to {now!r}; drop that override, or start a fresh run in another hydra.run.dir"
+                )
+
+
 def resolve_resume(resume: str | None, output_dir: str | Path, baseline: str, seed: int) -> Path | None:
     """Map ``train.resume`` to a checkpoint file.
 

@@ -231,9 +231,36 @@ def observation_blocks(cfg) -> list[str]:
     return list(PROFILES[cfg.baseline.profile])
 
 
+def unknown_key(cfg, schema=Config, prefix: str = "") -> tuple[str, str | None] | None:
+    """The first key of ``cfg`` that its schema does not define, with the nearest defined name
+    (None when none is near), or None. Hydra's ``+key=value`` adds keys past the structured schema
+    (``+train.lrr=1`` would be stored and ignored); this finds them."""
+    import difflib
+    import typing
+    from dataclasses import is_dataclass
+
+    hints = typing.get_type_hints(schema)
+    for key in cfg.keys():
+        name = f"{prefix}{key}"
+        if key not in hints:
+            near = difflib.get_close_matches(str(key), list(hints), n=1)
+            return name, (f"{prefix}{near[0]}" if near else None)
+        sub = hints[key]
+        if is_dataclass(sub) and hasattr(cfg[key], "keys"):
+            found = unknown_key(cfg[key], sub, f"{name}.")
+            if found:
+                return found
+    return None
+
+
 def validate(cfg) -> None:
     """Check ranges and choices of a composed config; raise :class:`ConfigError` on the first bad key."""
     from pursuit.env.config import first_non_finite
+
+    unknown = unknown_key(cfg)
+    if unknown is not None:
+        hint = f"did you mean {unknown[1]}?" if unknown[1] else "see docs/training.md for the keys"
+        raise ConfigError(f"{unknown[0]} is not a config key ({hint}); remove it")
 
     bad = first_non_finite(cfg)
     if bad is not None:  # NaN and inf pass every comparison below that they should fail

@@ -32,7 +32,7 @@ from torchrl.modules import set_recurrent_mode
 from tqdm import tqdm
 
 from pursuit import checkpoint as ckpt
-from pursuit.builders import make_critic, make_env, make_loss, make_policy, set_stage, signature
+from pursuit.builders import config_from_yaml, make_critic, make_env, make_loss, make_policy, set_stage, signature
 from pursuit.cli_args import is_pursuit_error, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
@@ -74,6 +74,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     iteration, frames = 0, 0
     if payload is not None:
         ckpt.check_compatible(payload, signature(cfg, env), resume_path)
+        ckpt.resume_conflict(config_from_yaml(payload["config"]), cfg, resume_path)
         try:
             loss_module.load_state_dict(payload["loss"])
         except RuntimeError as exc:

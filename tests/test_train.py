@@ -85,6 +85,8 @@ def test_unknown_baseline_is_one_line(tmp_path):
         (["train.lr=-0.001"], "train.lr=-0.001 must be > 0"),
         (["train.lrr=0.1"], "train.lrr"),
         (["train.resume=/no/such/checkpoint.pt"], "does not exist"),
+        (["+train.lrr=0.1"], "train.lrr is not a config key (did you mean train.lr?)"),
+        (["+foo=1"], "foo is not a config key"),
     ],
 )
 def test_bad_input_is_one_line(monkeypatch, capsys, tmp_path, args, expected):
@@ -177,6 +179,27 @@ def test_the_kl_bound_stops_the_epochs_and_the_adaptive_lr_follows_the_kl(tmp_pa
         train(make_cfg(*base, *adaptive), job)
         lrs = scalars(job, "train/lr")
         assert lrs == pytest.approx([1e-4 * factor ** (i + 1) for i in range(4)], rel=1e-6)
+
+
+@pytest.mark.parametrize(("override", "key"), [("seed=7", "seed"),
+                                             ("train.curriculum.start_stage=2", "train.curriculum.start_stage"),
+                                             ("env.reward.lambda_col=2", "env.reward.lambda_col"),
+                                             ("model.explore_std=0.5", "model.explore_std")])
+def test_a_resume_refuses_what_it_cannot_apply(monkeypatch, capsys, tmp_path, override, key):
+    """The weights, the curriculum and the random state of a checkpoint were made under its seed,
+    its game and its model: an override of those on resume would be recorded without having
+    happened (a seed-7 'resume' would be a copy of seed 0 named ours_lite_s7). One line, exit 2."""
+    base = ["train.total_frames=256", "train.checkpoint_every=1", "model.guidance_prior=true"]
+    train(make_cfg(*base), tmp_path / "first")
+    ckpt = tmp_path / "first" / "checkpoints" / "last.pt"
+    args = [*TINY, *base, "train.total_frames=512", override, f"train.resume={ckpt}",
+            f"hydra.run.dir={tmp_path / 'resumed'}"]
+    assert run_main(monkeypatch, *args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"trained with {key}=" in err[0] and "cannot change" in err[0], err
+    # ... and the overrides a resume applies still run.
+    assert run_main(monkeypatch, *TINY, *base, "train.total_frames=512", "train.lr=1e-3",
+                    f"train.resume={ckpt}", f"hydra.run.dir={tmp_path / 'applied'}") == 0
 
 
 def test_an_lr_given_with_resume_takes_effect(tmp_path):
