@@ -32,7 +32,15 @@ from torchrl.modules import set_recurrent_mode
 from tqdm import tqdm
 
 from pursuit import checkpoint as ckpt
-from pursuit.builders import config_from_yaml, make_critic, make_env, make_loss, make_policy, set_stage, signature
+from pursuit.builders import (
+    config_from_yaml,
+    make_critic,
+    make_env,
+    make_loss,
+    make_policy,
+    set_stage,
+    signature,
+)
 from pursuit.cli_args import is_pursuit_error, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
