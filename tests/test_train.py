@@ -181,10 +181,11 @@ def test_the_kl_bound_stops_the_epochs_and_the_adaptive_lr_follows_the_kl(tmp_pa
         assert lrs == pytest.approx([1e-4 * factor ** (i + 1) for i in range(4)], rel=1e-6)
 
 
-@pytest.mark.parametrize(("override", "key"), [("seed=7", "seed"),
-                                             ("train.curriculum.start_stage=2", "train.curriculum.start_stage"),
-                                             ("env.reward.lambda_col=2", "env.reward.lambda_col"),
-                                             ("model.explore_std=0.5", "model.explore_std")])
+FIXED = [("seed=7", "seed"), ("train.curriculum.start_stage=2", "train.curriculum.start_stage"),
+         ("env.reward.lambda_col=2", "env.reward.lambda_col"), ("model.explore_std=0.5", "model.explore_std")]
+
+
+@pytest.mark.parametrize(("override", "key"), FIXED)
 def test_a_resume_refuses_what_it_cannot_apply(monkeypatch, capsys, tmp_path, override, key):
     """The weights, the curriculum and the random state of a checkpoint were made under its seed,
     its game and its model: an override of those on resume would be recorded without having
