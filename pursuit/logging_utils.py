@@ -82,6 +82,14 @@ def episode_metrics(data) -> dict[str, float]:
     return metrics
 
 
+def nan_action_metrics(data) -> dict[str, float]:
+    """``env/nan_actions``: agent-steps of the batch whose action had a NaN component (the env
+    reads it as 0 and flags it in ``("agents", "info", "nan_action")``); nonzero means the policy
+    diverged somewhere, which would otherwise train on silently."""
+    flags = data.get(("next", "agents", "info", "nan_action"), None)
+    return {} if flags is None else {"env/nan_actions": float(flags.sum())}
+
+
 def reward_term_metrics(data) -> dict[str, float]:
     """Mean per-agent, per-step value of each reward term ``("next", "agents", "info", "r_<term>")``."""
     agents_info = data.get(("next", "agents", "info"), None)

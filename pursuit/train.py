@@ -45,7 +45,13 @@ from pursuit.cli_args import is_pursuit_error, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
 from pursuit.curriculum import Curriculum
-from pursuit.logging_utils import episode_metrics, exploration_metrics, make_logger, reward_term_metrics
+from pursuit.logging_utils import (
+    episode_metrics,
+    exploration_metrics,
+    make_logger,
+    nan_action_metrics,
+    reward_term_metrics,
+)
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
 # Written by the shifted GAE; torchrl's losses mask the samples it marks False.
@@ -208,6 +214,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         metrics = {
             **episodes,
             **reward_term_metrics(data),
+            **nan_action_metrics(data),
             **{f"train/{k}": float(v) for k, v in losses.items()},
             "train/lr": scheduler.get_last_lr()[0],
             "train/update_fraction": len(training_tds) / (cfg.train.num_epochs * n_minibatches),
@@ -233,6 +240,9 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         else:
             bar.update(data.numel())
         bar.set_postfix(postfix)
+        if metrics.get("env/nan_actions"):
+            bar.write(f"pursuit-train: iteration {iteration}: {metrics['env/nan_actions']:.0f} agent-steps "
+                      f"had a NaN action (read as 0); the policy has diverged")
 
         # Checkpoint, with the episodes in flight: a resume continues them, so none is cut.
         out_of_time = deadline is not None and time.perf_counter() >= deadline

@@ -224,6 +224,11 @@ def test_a_nan_action_is_read_as_zero_and_flagged():
         assert torch.equal(nxt[key], nxt_ref[key])
     flags = nxt["agents", "info", "nan_action"].squeeze(-1)
     assert flags.tolist() == [[False, True, False, False], [False] * 4]
+    # The trainer counts them per batch (and says so in its log).
+    from pursuit.logging_utils import nan_action_metrics
+
+    assert nan_action_metrics(env.step(td)) == {"env/nan_actions": 1.0}
+    assert nan_action_metrics(ref.step(td_ref)) == {"env/nan_actions": 0.0}
 
 
 class _Hostile:
