@@ -16,14 +16,15 @@ from pursuit.eval_config import Setting
 from pursuit.evaluate import make_eval_env, run_episodes, setting_env_config
 from pursuit.policies import checkpoint_source
 
-MODELS = sorted((Path(__file__).resolve().parent.parent / "models").glob("*/last.pt"))
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS = sorted(MODELS_DIR.rglob("last.pt"))  # the record, and dated sets in subfolders
 
 
 def test_the_repository_ships_an_ours_lite_checkpoint():
     assert any(p.parent.name.startswith("ours_lite") for p in MODELS), "models/ours_lite_s*/last.pt"
 
 
-@pytest.mark.parametrize("path", MODELS, ids=[p.parent.name for p in MODELS])
+@pytest.mark.parametrize("path", MODELS, ids=[p.parent.relative_to(MODELS_DIR).as_posix() for p in MODELS])
 def test_a_shipped_checkpoint_loads_and_evaluates(path):
     payload = load_checkpoint(path)  # verifies the digest
     baseline = path.parent.name.rsplit("_s", 1)[0]
