@@ -92,6 +92,9 @@ class ModelConfig:
     prior_form: str = "action"
     residual_scale: float = 1.0  # action units: the residual's bound on each axis
     explore_std: float = 0.2  # action units: the sampling std of the action form, constant
+    # The action form's likelihood: "normal" (the sampled value, clipped by the env) or "clipped"
+    # (models.ClippedNormal: the clipped value and its censored likelihood).
+    action_likelihood: str = "normal"
     gru_hidden: int = 128  # gru only: recurrent state size per agent
     gru_layers: int = 1
 
@@ -295,6 +298,7 @@ def validate(cfg) -> None:
         raise ConfigError("model.actor_cells / model.critic_cells must be non-empty lists of sizes >= 1")
     _positive(cfg, "model.init_std")
     _choice(cfg, "model.prior_form", {"action", "pre_tanh"})
+    _choice(cfg, "model.action_likelihood", {"normal", "clipped"})
     _positive(cfg, "model.residual_scale")
     _positive(cfg, "model.explore_std")
     if cfg.model.guidance_prior and "guidance" not in observation_blocks(cfg):

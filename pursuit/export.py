@@ -49,10 +49,11 @@ class _DeterministicHead(nn.Module):
 
     def __init__(self, mlp: nn.Module, action_dim: int, low: torch.Tensor, high: torch.Tensor,
                  tanh_loc: bool, upscale: float, prior: nn.Module | None = None,
-                 residual: nn.Module | None = None):
+                 residual: nn.Module | None = None, clip: bool = False):
         super().__init__()
         self.mlp = mlp
         self.residual = residual  # models.ResidualCommand of an action-form residual actor
+        self.clip = clip  # its ClippedNormal's deterministic action is the clipped mean
         self.prior = prior  # models.GuidancePrior of a residual actor: adds its command to the loc
         self.action_dim = action_dim
         self.tanh_loc = tanh_loc
@@ -65,7 +66,8 @@ class _DeterministicHead(nn.Module):
         if self.residual is not None:
             # The action form: the Normal's mean, command + scale * tanh(net), as torchrl's
             # deterministic action is; the env (or the drone's driver) clips it to [-1, 1].
-            return self.residual(observation, self.mlp(features))[0]
+            mean = self.residual(observation, self.mlp(features))[0]
+            return mean.clamp(-1.0, 1.0) if self.clip else mean
         loc = self.mlp(features)[..., : self.action_dim]  # NormalParamExtractor: loc is the first half
         if self.prior is not None:
             loc = self.prior(observation, loc)
@@ -103,7 +105,7 @@ def deterministic_actor(policy) -> nn.Module:
     """The plain `nn.Module` of a `pursuit.models.make_actor` policy's deterministic action."""
     from torchrl.modules import GRUModule, IndependentNormal, MultiAgentMLP, TanhNormal
 
-    from pursuit.models import GuidancePrior, ResidualCommand
+    from pursuit.models import ClippedNormal, GuidancePrior, ResidualCommand
 
     mlps = [m for m in policy.modules() if isinstance(m, MultiAgentMLP)]
     grus = [m for m in policy.modules() if isinstance(m, GRUModule)]
@@ -116,13 +118,14 @@ def deterministic_actor(policy) -> nn.Module:
     residuals = [m for m in policy.modules() if isinstance(m, ResidualCommand)]
     net = mlp.get_stateful_net(copy=True)
     if residuals:
-        if dist.distribution_class is not IndependentNormal:
+        if dist.distribution_class not in (IndependentNormal, ClippedNormal):
             raise ExportError(f"the residual actor's distribution is {dist.distribution_class.__name__}, "
-                              "not IndependentNormal")
+                              "not IndependentNormal or ClippedNormal")
         action_dim = net[-1].out_features
         ones = torch.ones(action_dim)
         head = _DeterministicHead(net, action_dim, -ones, ones, False, 1.0,
-                                  residual=copy.deepcopy(residuals[0]).cpu())
+                                  residual=copy.deepcopy(residuals[0]).cpu(),
+                                  clip=dist.distribution_class is ClippedNormal)
         if grus:
             return GRUActorExport(copy.deepcopy(grus[0].gru), head).cpu().eval()
         return MLPActorExport(head).cpu().eval()

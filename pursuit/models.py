@@ -11,7 +11,10 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
+import torch.distributions as D
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
@@ -122,6 +125,56 @@ class ResidualCommand(nn.Module):
         return loc, self.std.expand_as(loc)
 
 
+class ClippedNormal(D.Distribution):
+    """A Normal whose samples are clipped to [low, high], with the likelihood of the clipped value
+    (a censored Normal), independent over the last dim: the action the env executes, with its
+    probability. A sample at a bound carries the Normal's mass beyond it, P(x >= high) =
+    Phi((loc - high) / scale), so every sample the clip maps to the same action has the same
+    log-probability and moves the mean the same way; with a plain Normal and the env clipping, those
+    samples differ in log-probability but not in outcome, and their gradient on a saturated axis is
+    pure noise (Fujita and Maeda, "Clipped Action Policy Gradient", 2018). torchrl's TruncatedNormal
+    renormalises inside the box instead (it is not the env's clip) and its deterministic_sample
+    leaves the box for a loc beyond it, so it is not used. ``model.action_likelihood=clipped``."""
+
+    arg_constraints: dict = {}
+    has_rsample = True
+
+    def __init__(self, loc: torch.Tensor, scale: torch.Tensor, low: float = -1.0, high: float = 1.0):
+        self.loc, self.scale = torch.broadcast_tensors(loc, scale)
+        self.low, self.high = float(low), float(high)
+        super().__init__(batch_shape=self.loc.shape[:-1], event_shape=self.loc.shape[-1:],
+                         validate_args=False)
+
+    def rsample(self, sample_shape=torch.Size()) -> torch.Tensor:
+        shape = self._extended_shape(sample_shape)
+        noise = torch.randn(shape, dtype=self.loc.dtype, device=self.loc.device)
+        return (self.loc + self.scale * noise).clamp(self.low, self.high)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        z = (value - self.loc) / self.scale
+        inside = -0.5 * z * z - self.scale.log() - 0.5 * math.log(2 * math.pi)
+        above = torch.special.log_ndtr((self.loc - self.high) / self.scale)
+        below = torch.special.log_ndtr((self.low - self.loc) / self.scale)
+        lp = torch.where(value >= self.high, above, torch.where(value <= self.low, below, inside))
+        return lp.sum(-1)
+
+    # No entropy(): a censored Normal mixes a density and point masses, so it has no closed form;
+    # torchrl's PPO losses then estimate it from a sample (it is logged; the preset's coefficient
+    # is 0).
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.loc.clamp(self.low, self.high)
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return self.deterministic_sample
+
+    @property
+    def mean(self) -> torch.Tensor:
+        return self.deterministic_sample
+
+
 def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu",
                prior: GuidancePrior | None = None) -> ProbabilisticActor:
     """The stochastic policy; ``action_spec`` is the env's (full) action spec. With ``prior`` the
@@ -165,8 +218,9 @@ def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu"
         modules.insert(0, AgentsGRU(obs_dim, model_cfg.gru_hidden, model_cfg.gru_layers, device))
     module = TensorDictSequential(*modules) if len(modules) > 1 else head
     if residual:
+        dist = {"normal": IndependentNormal, "clipped": ClippedNormal}[model_cfg.action_likelihood]
         return ProbabilisticActor(module=module, spec=action_spec, in_keys=[LOC, SCALE], out_keys=[ACTION],
-                                  distribution_class=IndependentNormal, return_log_prob=True)
+                                  distribution_class=dist, return_log_prob=True)
     bounds = action_spec[ACTION].space
     return ProbabilisticActor(
         module=module,

@@ -93,11 +93,12 @@ def test_gru_step_exports_with_an_explicit_hidden_state(tmp_path):
     assert np.abs(hidden).max() > 0.01  # the recurrence actually carried state
 
 
-@pytest.mark.parametrize("form", ["action", "pre_tanh"])
+@pytest.mark.parametrize("form", ["action", "pre_tanh", "action model.action_likelihood=clipped"])
 @pytest.mark.parametrize("model", [[], ["model=gru", "model.gru_hidden=16", "model.actor_cells=[16]"]])
 def test_residual_actor_exports_with_its_guidance_prior(tmp_path, model, form):
     run = tmp_path / "residual"
-    save_untrained_checkpoint(run, "model.guidance_prior=true", f"model.prior_form={form}",
+    form, *more = form.split()
+    save_untrained_checkpoint(run, "model.guidance_prior=true", f"model.prior_form={form}", *more,
                               "model.actor_cells=[16]", *model)
     meta = export_actor(run, check_envs=1, check_steps=10)
     assert max(meta["parity_max_abs_error"].values()) <= 1e-5

@@ -151,3 +151,25 @@ def test_residual_action_form_explores_the_configured_std_on_a_saturated_axis():
     noise = out["agents", "action"] - command
     torch.testing.assert_close(noise.std(dim=(0, 1)), torch.full((4,), 0.3), atol=0.01, rtol=0)
     torch.testing.assert_close(noise.mean(dim=(0, 1)), torch.zeros(4), atol=0.01, rtol=0)
+
+
+def test_the_clipped_likelihood_is_the_censored_normal_of_the_executed_action():
+    """models.ClippedNormal (model.action_likelihood=clipped): samples are clipped to [-1, 1], a
+    sample at a bound carries the Normal's mass beyond it, an interior one the Normal's density
+    (scipy's norm as the reference); on a saturated axis half the samples sit at the bound."""
+    from scipy import stats
+
+    from pursuit.models import ClippedNormal
+
+    loc = torch.tensor([0.5, 1.0, -2.0, 0.0, 0.93], dtype=torch.float64)
+    scale = torch.tensor([0.2, 0.2, 0.2, 0.3, 0.05], dtype=torch.float64)
+    dist = ClippedNormal(loc, scale)
+    value = torch.tensor([0.41, 1.0, -1.0, -0.2, 1.0], dtype=torch.float64)
+    want = (stats.norm.logpdf(0.41, 0.5, 0.2) + stats.norm.logsf(1.0, 1.0, 0.2)
+            + stats.norm.logcdf(-1.0, -2.0, 0.2) + stats.norm.logpdf(-0.2, 0.0, 0.3)
+            + stats.norm.logsf(1.0, 0.93, 0.05))
+    assert float(dist.log_prob(value)) == pytest.approx(want, abs=1e-9)
+    torch.manual_seed(0)
+    draws = ClippedNormal(torch.full((40000, 4), 1.0), torch.full((40000, 4), 0.2)).sample()
+    assert draws.max() == 1.0 and float((draws == 1.0).double().mean()) == pytest.approx(0.5, abs=0.01)
+    assert torch.equal(ClippedNormal(loc, scale).deterministic_sample, loc.clamp(-1, 1))
