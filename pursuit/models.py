@@ -145,8 +145,8 @@ class ClippedNormal(D.Distribution):
         super().__init__(batch_shape=self.loc.shape[:-1], event_shape=self.loc.shape[-1:],
                          validate_args=False)
 
-    def rsample(self, sample_shape=torch.Size()) -> torch.Tensor:
-        shape = self._extended_shape(sample_shape)
+    def rsample(self, sample_shape=()) -> torch.Tensor:
+        shape = self._extended_shape(torch.Size(sample_shape))
         noise = torch.randn(shape, dtype=self.loc.dtype, device=self.loc.device)
         return (self.loc + self.scale * noise).clamp(self.low, self.high)
 
