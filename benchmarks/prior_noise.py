@@ -4,9 +4,10 @@ of `+experiment=paper_cpu`, sampled, on Stage 1 of the Stage-5 map, per explorat
     python benchmarks/prior_noise.py                      # stds 0.3 0.2 0.1 0.05, 128 episodes each
     python benchmarks/prior_noise.py --stds 0.1 0.05 --episodes 256 [--key model.init_std]
 
-The preset's `model.explore_std` (action units, the residual actor's action form) is the largest
-std whose sampled success keeps two thirds of GUIDANCE's greedy success there; this prints the
-figures that rule reads, and GUIDANCE's greedy success first. `--key model.init_std` with
+The first rule for the preset's `model.explore_std` (action units, the residual actor's action
+form) was the largest std whose sampled success keeps two thirds of GUIDANCE's greedy success
+there (0.2); the preset now takes 0.05, chosen on Stage-5 development runs (conf/experiment/
+paper_cpu.yaml says why). This prints GUIDANCE's greedy success, then the sampled one per std. `--key model.init_std` with
 `model.prior_form=pre_tanh` in `--extra` measures the earlier preset's rule.
 """
 

@@ -173,9 +173,12 @@ def test_paper_cpu_preset_composes_for_every_learned_baseline_with_one_reward():
             validate(cfgs[name])
     rewards = {n: OmegaConf.to_container(c.env.reward) for n, c in cfgs.items()}
     assert all(r == rewards["ours_lite"] for r in rewards.values())
-    assert rewards["ours_lite"]["lambda_explore"] == 10.0
+    assert rewards["ours_lite"]["lambda_explore"] == 0.0  # the paper's reward, for every baseline
     trains = {n: OmegaConf.to_container(c.train) for n, c in cfgs.items()}
     assert all(t == trains["ours_lite"] for t in trains.values())
+    models = {n: OmegaConf.to_container(c.model) for n, c in cfgs.items()}
+    assert all(m == models["ours_lite"] for m in models.values())
+    assert models["ours_lite"]["prior_form"] == "action" and trains["ours_lite"]["total_frames"] == 8_000_000
     assert trains["ours_lite"]["curriculum"]["final_stage"] == 5
     assert {c.baseline.name for c in cfgs.values()} == set(LEARNED)
     assert cfgs["euclidean"].env.guidance == "euclidean" and cfgs["local_no_gate"].env.credit == "no_gate"

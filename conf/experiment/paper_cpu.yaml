@@ -19,9 +19,14 @@
 #   zero, so an untrained actor is exactly GUIDANCE (the paper's planner/policy split);
 # - model.residual_scale 1.0, by a geometric rule: from any command the residual can reach zero on
 #   every axis (stop, hold the heading), and from zero every action;
-# - model.explore_std, constant, in action units: the largest of 0.3, 0.2, 0.1, 0.05 at which the
-#   untrained actor's sampled actions keep two thirds of GUIDANCE's greedy Stage-1 success
-#   (benchmarks/prior_noise.py; the rule of the earlier preset's init_std, read in action units);
+# - model.explore_std 0.05, constant, in action units, chosen on development spawns (evaluation
+#   seed 100; docs/notes/2026-12-21-learning-can-act.md): trained straight at Stage 5 from
+#   GUIDANCE for 3 M frames at a constant lr, 0.2 fell to 0.550 greedy success against GUIDANCE's
+#   0.760 on the same 200 spawns (paired -0.210 [-0.300, -0.125]: the greedy policy of a run that
+#   learned to fly with that noise hits the walls), 0.05 held 0.765 (+0.005 [-0.065, +0.075]); 0.1
+#   was not measured. The first rule, the largest std whose sampled untrained actor keeps two thirds
+#   of GUIDANCE's greedy Stage-1 success (benchmarks/prior_noise.py: 0.2), gave the 0.2 whose
+#   curriculum run ended at 0.512 against 0.784 on the record's seed 0;
 # - algorithm.entropy_coeff 0: the std is a constant, so an entropy bonus has nothing to move;
 # - env.reward.lambda_explore 0, the paper's reward (SPEC §6): the coverage term was added for
 #   policies that learned to search from scratch; the residual actor's prior searches already
@@ -55,7 +60,7 @@ model:
   guidance_prior: true
   prior_form: action
   residual_scale: 1.0
-  explore_std: 0.2
+  explore_std: 0.05
 algorithm:
   entropy_coeff: 0.0
   target_kl: 0.03
