@@ -6,9 +6,10 @@ of `+experiment=paper_cpu`, sampled, on Stage 1 of the Stage-5 map, per explorat
 
 The first rule for the preset's `model.explore_std` (action units, the residual actor's action
 form) was the largest std whose sampled success keeps two thirds of GUIDANCE's greedy success
-there (0.2); the preset now takes 0.05, chosen on Stage-5 development runs (conf/experiment/
-paper_cpu.yaml says why). This prints GUIDANCE's greedy success, then the sampled one per std. `--key model.init_std` with
-`model.prior_form=pre_tanh` in `--extra` measures the earlier preset's rule.
+there (0.2); the preset now takes 0.05, chosen on Stage-5 development runs
+(conf/experiment/paper_cpu.yaml says why). This prints GUIDANCE's greedy success, then the sampled
+one per std. `--key model.init_std` with `model.prior_form=pre_tanh` in `--extra` measures the
+earlier preset's rule.
 """
 
 from __future__ import annotations
