@@ -336,9 +336,14 @@ class Sensing:
         pos = self._points(pos, "pos")
         n = pos.shape[-2]
         others, pair_of = self._team_pairs(n)
-        # Line of sight once per unordered pair (it is symmetric): [..., P] -> [..., i, others].
+        # Line of sight once per unordered pair (it is symmetric), and only for the pairs within
+        # range (a fraction of them in a spread-out team): [..., P] -> [..., i, others].
         first, second = torch.triu_indices(n, n, 1, device=self.device)
-        sight = self.line_of_sight(pos[..., first, :], pos[..., second, :])[..., pair_of]
+        a, b = pos[..., first, :], pos[..., second, :]
+        near = ((a - b) ** 2).sum(-1) < self.lidar_range**2
+        sight = torch.zeros_like(near)
+        sight[near] = self.line_of_sight(a[near], b[near])
+        sight = sight[..., pair_of]
         rel = pos[..., others, :] - pos.unsqueeze(-2)  # [..., i, n - 1, 3]: from i to each other
         dist = rel.norm(dim=-1)
         psi = torch.as_tensor(yaw, device=self.device, dtype=pos.dtype).unsqueeze(-1)
