@@ -124,7 +124,7 @@ class TrainConfig:
     minibatch_size: int = 1024  # frames per minibatch (a GRU model samples whole rollout chunks)
     lr: float = 3e-4
     # constant | linear | cosine (over total_frames) | adaptive (follows the policy's KL per batch
-    # toward desired_kl, rsl_rl's rule: train.KLAdaptiveFactor)
+    # toward desired_kl, rsl_rl's rule: lr_schedules.KLAdaptiveFactor)
     lr_schedule: str = "constant"
     desired_kl: float = 0.01  # lr_schedule=adaptive only
     lr_final_fraction: float = 0.1  # linear / cosine: final lr as a fraction of lr

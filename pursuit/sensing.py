@@ -24,6 +24,8 @@ from pursuit.sensing_lidar import (
     UNIT_RAYS,
     far_lidar_table,
     neighbour_words,
+    ray_of_offset,
+    team_pairs,
 )
 from pursuit.sensing_los import los_offsets, los_table
 from pursuit.world import NEIGHBOUR_OFFSETS, VoxelMap
@@ -51,26 +53,6 @@ def _quarter_turn_permutations() -> torch.Tensor:
             row.append(offsets.index([x, y, z]))
         perms.append(row)
     return torch.tensor(perms, dtype=torch.long)
-
-
-def _ray_of_offset() -> torch.Tensor:
-    """[27]: the ray index of the neighbour offset (a, b, c) at (a + 1) * 9 + (b + 1) * 3 + c + 1
-    (the centre, never asked for, maps to ray 0)."""
-    table = torch.zeros(27, dtype=torch.long)
-    for ray, (a, b, c) in enumerate(NEIGHBOUR_OFFSETS.tolist()):
-        table[(a + 1) * 9 + (b + 1) * 3 + c + 1] = ray
-    return table
-
-
-def _team_pairs(n: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """others[i] = the n - 1 indices other than i; pair_of[i, k] = the index, among the unordered
-    pairs of ``torch.triu_indices(n, n, 1)``, of the pair {i, others[i, k]}."""
-    others = torch.tensor([[j for j in range(n) if j != i] for i in range(n)], dtype=torch.long)
-    first, second = torch.triu_indices(n, n, 1)
-    index = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(first, second))}
-    rows = others.tolist()
-    pair_of = torch.tensor([[index[(min(i, j), max(i, j))] for j in row] for i, row in enumerate(rows)])
-    return others, pair_of
 
 
 class Sensing:
@@ -184,7 +166,7 @@ class Sensing:
             "ray_basis_t": ray_basis.transpose(1, 2).contiguous(),
             "int_weights": torch.tensor(NEIGHBOUR_WEIGHTS, dtype=torch.int32)[:, None, None],
             "inv_sqrt_k": torch.tensor([1.0, 2.0, 3.0]).rsqrt(),
-            "ray_of_offset": _ray_of_offset(),
+            "ray_of_offset": ray_of_offset(),
         }
 
     def to(self, device: str | torch.device) -> Sensing:
@@ -373,7 +355,7 @@ class Sensing:
 
     def _team_pairs(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         if n not in self._pairs:
-            self._pairs[n] = tuple(t.to(self.device) for t in _team_pairs(n))
+            self._pairs[n] = tuple(t.to(self.device) for t in team_pairs(n))
         return self._pairs[n]
 
     def line_of_sight(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -105,3 +105,23 @@ def far_lidar_table(occ: torch.Tensor, voxel: float, length: float, yaw_bins: in
         "far_axis": lut_axis,
         "far_plane": lut_plane,
     }
+
+
+def ray_of_offset() -> torch.Tensor:
+    """[27]: the ray index of the neighbour offset (a, b, c) at (a + 1) * 9 + (b + 1) * 3 + c + 1
+    (the centre, never asked for, maps to ray 0)."""
+    table = torch.zeros(27, dtype=torch.long)
+    for ray, (a, b, c) in enumerate(NEIGHBOUR_OFFSETS.tolist()):
+        table[(a + 1) * 9 + (b + 1) * 3 + c + 1] = ray
+    return table
+
+
+def team_pairs(n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """others[i] = the n - 1 indices other than i; pair_of[i, k] = the index, among the unordered
+    pairs of ``torch.triu_indices(n, n, 1)``, of the pair {i, others[i, k]}."""
+    others = torch.tensor([[j for j in range(n) if j != i] for i in range(n)], dtype=torch.long)
+    first, second = torch.triu_indices(n, n, 1)
+    index = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(first, second))}
+    rows = others.tolist()
+    pair_of = torch.tensor([[index[(min(i, j), max(i, j))] for j in row] for i, row in enumerate(rows)])
+    return others, pair_of

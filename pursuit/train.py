@@ -52,6 +52,7 @@ from pursuit.logging_utils import (
     nan_action_metrics,
     reward_term_metrics,
 )
+from pursuit.lr_schedules import KLAdaptiveFactor, lr_factor
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
 # Written by the shifted GAE; torchrl's losses mask the samples it marks False.
@@ -315,39 +316,6 @@ def train_keys_of(loss_module) -> list:
     keys = loss_module.tensor_keys
     train_keys = [k for k in loss_module.in_keys if not (isinstance(k, tuple) and k[0] == "next")]
     return train_keys + [keys.advantage, keys.value_target, keys.value, SHIFTED_VALID]
-
-
-class KLAdaptiveFactor:
-    """``lr_schedule=adaptive``: the lr multiplier follows the policy's KL per batch, the rule of
-    rsl_rl's PPO (legged_gym): x1.5 after a batch whose mean approximate KL was under half of
-    ``desired_kl``, /1.5 after one over twice it, the lr kept in [1e-5, 1e-2]. An object, not a
-    lambda, so that ``LambdaLR.state_dict`` saves its factor and a resume continues it."""
-
-    def __init__(self, desired_kl: float, lr: float, min_lr: float = 1e-5, max_lr: float = 1e-2):
-        self.desired_kl, self.factor = float(desired_kl), 1.0
-        self.bounds = (min(1.0, min_lr / lr), max(1.0, max_lr / lr))
-
-    def __call__(self, iteration: int) -> float:
-        return self.factor
-
-    def update(self, kl: float) -> None:
-        if kl > 2.0 * self.desired_kl:
-            self.factor /= 1.5
-        elif kl < 0.5 * self.desired_kl:
-            self.factor *= 1.5
-        self.factor = min(max(self.factor, self.bounds[0]), self.bounds[1])
-
-
-def lr_factor(train_cfg, n_iterations: int):
-    """The learning-rate multiplier per iteration for ``torch.optim.lr_scheduler.LambdaLR``."""
-    if train_cfg.lr_schedule == "adaptive":
-        return KLAdaptiveFactor(train_cfg.desired_kl, train_cfg.lr)
-    final = train_cfg.lr_final_fraction
-    if train_cfg.lr_schedule == "linear":
-        return lambda it: 1.0 - (1.0 - final) * min(it / n_iterations, 1.0)
-    if train_cfg.lr_schedule == "cosine":
-        return lambda it: final + (1.0 - final) * 0.5 * (1.0 + np.cos(np.pi * min(it / n_iterations, 1.0)))
-    return lambda it: 1.0
 
 
 def seed_everything(seed: int) -> None:

@@ -1,0 +1,38 @@
+"""Learning-rate multipliers for ``torch.optim.lr_scheduler.LambdaLR``, one per ``train.lr_schedule``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class KLAdaptiveFactor:
+    """``lr_schedule=adaptive``: the lr multiplier follows the policy's KL per batch, the rule of
+    rsl_rl's PPO (legged_gym): x1.5 after a batch whose mean approximate KL was under half of
+    ``desired_kl``, /1.5 after one over twice it, the lr kept in [1e-5, 1e-2]. An object, not a
+    lambda, so that ``LambdaLR.state_dict`` saves its factor and a resume continues it."""
+
+    def __init__(self, desired_kl: float, lr: float, min_lr: float = 1e-5, max_lr: float = 1e-2):
+        self.desired_kl, self.factor = float(desired_kl), 1.0
+        self.bounds = (min(1.0, min_lr / lr), max(1.0, max_lr / lr))
+
+    def __call__(self, iteration: int) -> float:
+        return self.factor
+
+    def update(self, kl: float) -> None:
+        if kl > 2.0 * self.desired_kl:
+            self.factor /= 1.5
+        elif kl < 0.5 * self.desired_kl:
+            self.factor *= 1.5
+        self.factor = min(max(self.factor, self.bounds[0]), self.bounds[1])
+
+
+def lr_factor(train_cfg, n_iterations: int):
+    """The learning-rate multiplier per iteration for ``torch.optim.lr_scheduler.LambdaLR``."""
+    if train_cfg.lr_schedule == "adaptive":
+        return KLAdaptiveFactor(train_cfg.desired_kl, train_cfg.lr)
+    final = train_cfg.lr_final_fraction
+    if train_cfg.lr_schedule == "linear":
+        return lambda it: 1.0 - (1.0 - final) * min(it / n_iterations, 1.0)
+    if train_cfg.lr_schedule == "cosine":
+        return lambda it: final + (1.0 - final) * 0.5 * (1.0 + np.cos(np.pi * min(it / n_iterations, 1.0)))
+    return lambda it: 1.0
