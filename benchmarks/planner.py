@@ -14,6 +14,7 @@ import time
 
 import torch
 
+from pursuit import cache as table_cache
 from pursuit.maps import stage5_map
 from pursuit.planner import Planner
 from pursuit.world import VoxelMap
@@ -77,6 +78,7 @@ def main() -> None:
     else:
         print(f"precompute            {build:8.2f} s      target <= 60 s")
 
+    table_cache._VERIFIED.clear()  # load as a new process would: its first load checks the checksum
     start = time.perf_counter()
     planner = Planner(voxel_map, cache_dir=cache_dir)
     load = time.perf_counter() - start
@@ -86,7 +88,8 @@ def main() -> None:
     page_in = time.perf_counter() - start
     assert planner.loaded_from_cache
     print(
-        f"cache load (mmap)     {load:8.3f} s      target <= 2 s   (+ {page_in:.2f} s to page the table in)"
+        f"cache load (mmap)     {load:8.3f} s      target <= 2 s   (with its CRC-32 check, which pages the "
+        f"table in; touching it again: {page_in:.2f} s)"
     )
     print(
         f"table memory          {planner.table_bytes / 2**20:8.1f} MiB    target <= ~700 MB "

@@ -16,6 +16,7 @@ import time
 
 import torch
 
+from pursuit import cache as table_cache
 from pursuit.maps import load_map
 from pursuit.sensing import Sensing
 
@@ -59,6 +60,7 @@ def main() -> None:
         t0 = time.perf_counter()
         sensing = Sensing(voxel_map, device=device, cache_dir=tmp)
         precompute = time.perf_counter() - t0
+        table_cache._VERIFIED.clear()  # load as a new process would: the first load checks the checksum
         t0 = time.perf_counter()
         sensing = Sensing(voxel_map, device=device, cache_dir=tmp)
         load = time.perf_counter() - t0

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pursuit.cache import atomic_torch_save
+from pursuit.cache import atomic_torch_save, torch_load_problem
 
 FORMAT_VERSION = 3  # 2: with a digest; 3: with the running episodes
 READABLE_FORMATS = (1, 2, 3)
@@ -112,8 +112,7 @@ def load_checkpoint(path: str | Path) -> dict:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - truncated zips, text files, pickles with code: all unusable
-        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {first_line[:120]}); "
+        raise CheckpointError(f"checkpoint {path} is unreadable ({torch_load_problem(exc)}); "
                               f"pick another checkpoint (e.g. an earlier iter_*.pt)") from None
     if not isinstance(payload, dict) or payload.get("format") not in READABLE_FORMATS:
         raise CheckpointError(f"checkpoint {path} is not a pursuit checkpoint (format {FORMAT_VERSION}); "

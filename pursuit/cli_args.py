@@ -6,6 +6,7 @@ argument that is not `key=value` becomes one `error_cls` line that names it and 
 
 from __future__ import annotations
 
+import errno
 import re
 import sys
 from collections.abc import Callable
@@ -25,6 +26,32 @@ def parse_key_values(schema_cls, argv: list[str], error_cls: type[Exception], ex
         key = getattr(err, "full_key", None) or "?"
         first = str(err).splitlines()[0]
         raise error_cls(f"bad argument {key}: {first}; keys: {', '.join(schema.keys())}") from None
+
+
+# What an OSError of writing a file or folder means, in the words of this project (the system's
+# text for mkdir on an existing file, "File exists", reads as if the file were the problem).
+_OS_REASONS = {
+    errno.EACCES: "permission denied",
+    errno.EPERM: "permission denied",
+    errno.EROFS: "the file system is read-only",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.EEXIST: "a file stands where a folder is needed",
+    errno.EISDIR: "it is a folder, not a file",
+    errno.ENOSPC: "no space is left on the device",
+    errno.ENAMETOOLONG: "the name is too long",
+}
+
+
+class OutputError(ValueError):
+    """A file or folder a command must write cannot be written; the message names it."""
+
+
+def os_error_line(err: OSError) -> str:
+    """An OSError (an unwritable folder, a file where a folder should be) as one line that names
+    the path and the fix."""
+    reason = _OS_REASONS.get(err.errno, (err.strerror or type(err).__name__).lower())
+    where = err.filename if err.filename is not None else "a file"
+    return f"cannot write {where}: {reason}; choose a writable location (or fix its permissions)"
 
 
 def is_pursuit_error(exc: BaseException) -> bool:
@@ -69,5 +96,8 @@ def run_cli(prog: str, doc: str, argv: list[str] | None, body: Callable[[list[st
         if not is_pursuit_error(err):
             raise  # a library's own ValueError is a bug to see in full
         return print_error(prog, err)
+    except OSError as err:
+        print(f"{prog}: {os_error_line(err)}", file=sys.stderr)
+        return 2
     print(f"{prog}: {message}")
     return 0

@@ -220,6 +220,32 @@ def _positive(cfg, key: str, allow_zero: bool = False) -> None:
         raise ConfigError(f"{key}={value!r} must be {need}; pass a valid value, e.g. {key}=<number {need}>")
 
 
+# Upper bounds beyond "positive", each with the reason that sets it (a value above runs, but not
+# as a PPO run of this game, or not on this machine).
+UPPER_BOUNDS: dict[str, tuple[float, str]] = {
+    "train.num_envs": (65_536, "SPEC §10 sizes the state for 65,536 sub-environments in 1 GiB"),
+    "train.lr": (0.1, "Adam moves each weight by about lr a step; at 0.1 the weights' own scale"),
+    "train.desired_kl": (1.0, "a KL of 1 between successive policies is no longer a trust region"),
+    "algorithm.clip_epsilon": (1.0, "a ratio clip of 1 lets the probability ratio reach 0 or 2"),
+    "algorithm.target_kl": (1.0, "a KL of 1 between successive policies is no longer a trust region"),
+    "model.explore_std": (2.0, "the action range is [-1, 1]: at a std of 2 the clipped noise is "
+                          "mostly the range's ends"),
+    "model.residual_scale": (2.0, "at 2 the residual reaches every action from any command"),
+    "model.init_std": (10.0, "a pre-tanh std of 10 puts nearly every sample at the squash's ends"),
+}
+
+
+MAX_FRAMES_PER_BATCH = 2**20
+
+
+def _at_most(cfg, key: str) -> None:
+    high, reason = UPPER_BOUNDS[key]
+    value = _get(cfg, key)
+    if value is not None and value > high:
+        raise ConfigError(f"{key}={value!r} is out of range: it must be <= {high:g} ({reason}); "
+                          f"pass a smaller value")
+
+
 def _get(cfg, key: str):
     node = cfg
     for part in key.split("."):
@@ -319,7 +345,15 @@ def validate(cfg) -> None:
     _positive(cfg, "train.desired_kl")
     if not 0.0 <= cfg.train.lr_final_fraction <= 1.0:
         raise ConfigError(f"train.lr_final_fraction={cfg.train.lr_final_fraction} must be in [0, 1]")
+    for key in UPPER_BOUNDS:
+        _at_most(cfg, key)
     frames_per_batch = cfg.train.num_envs * cfg.train.rollout_steps
+    if frames_per_batch > MAX_FRAMES_PER_BATCH:
+        raise ConfigError(
+            f"train.num_envs x train.rollout_steps = {frames_per_batch} frames a batch is out of range: "
+            f"it must be <= {MAX_FRAMES_PER_BATCH} (about 3 KB a frame: four agents' observations, next "
+            f"observations and values; 2^20 frames hold ~3 GiB); lower either"
+        )
     if cfg.train.minibatch_size > frames_per_batch:
         raise ConfigError(
             f"train.minibatch_size={cfg.train.minibatch_size} exceeds the frames per batch "

@@ -12,8 +12,9 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from pursuit.cli_args import print_error
+from pursuit.cli_args import OutputError, os_error_line, print_error
 from pursuit.config import CONF_DIR
+from pursuit.devices import resolve_device
 from pursuit.eval_config import SUITES, EvalConfigError, register_configs
 from pursuit.evaluate import evaluate_suite
 from pursuit.metrics import EPISODE_COLUMNS
@@ -85,6 +86,7 @@ def run(cfg, run_dir: Path) -> dict:
     bad = first_non_finite(cfg)
     if bad is not None:  # before anything runs: NaN passes every range check it should fail
         raise EvalConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
+    resolve_device(cfg.device)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     source = _source(cfg)
@@ -139,6 +141,8 @@ def run_app(argv: list[str]) -> int:
             run(cfg, Path(HydraConfig.get().runtime.output_dir))
         except ValueError as err:
             sys.exit(print_error("pursuit-eval", err))
+        except OSError as err:
+            sys.exit(print_error("pursuit-eval", OutputError(os_error_line(err))))
 
     # Hydra prints its own errors over several lines and exits 1; with full errors it re-raises them,
     # and every bad input becomes one line with exit code 2.
@@ -149,6 +153,8 @@ def run_app(argv: list[str]) -> int:
         app()
     except (HydraException, OmegaConfBaseException, ValueError) as err:
         return print_error("pursuit-eval", err)
+    except OSError as err:  # Hydra's own output folder, before the job runs
+        return print_error("pursuit-eval", OutputError(os_error_line(err)))
     except SystemExit as exit_:
         return int(exit_.code or 0)
     finally:

@@ -159,17 +159,33 @@ def suite_settings(suite) -> list[Setting]:
     return settings
 
 
+MAX_EPISODES = 65_536
+
+
 def resolve_counts(suite, episodes=None, seeds=None) -> tuple[int, list[int]]:
     """Episodes per setting per seed and the seed list, after the command-line overrides."""
     n = int(suite.episodes if episodes is None else episodes)
     if n <= 0:
         raise EvalConfigError(f"episodes must be a positive count, got {n}; e.g. episodes=20")
+    if n > MAX_EPISODES:
+        # The episodes of a setting and seed run as parallel sub-environments (num_envs = episodes).
+        raise EvalConfigError(
+            f"episodes={n} is out of range: it must be <= {MAX_EPISODES} (they run as parallel "
+            f"sub-environments, and SPEC §10 sizes the state for {MAX_EPISODES} in 1 GiB); give more "
+            f"seeds instead, e.g. episodes=500 seeds=10"
+        )
     if seeds is None:
         seed_list = [int(s) for s in suite.seeds]
     elif isinstance(seeds, int) and not isinstance(seeds, bool):
+        if seeds <= 0:
+            raise EvalConfigError(
+                f"seeds={seeds} must be a positive count (seeds 0..n-1) or a list (seeds=[0,1,2])"
+            )
         seed_list = list(range(seeds))
     else:
         seed_list = [int(s) for s in seeds]
+    if any(s < 0 for s in seed_list):
+        raise EvalConfigError(f"seeds {seed_list} must be >= 0 (evaluation seeds count from 0)")
     if not seed_list:
         raise EvalConfigError("seeds is empty; give a count (seeds=3) or a list (seeds=[0,1,2])")
     if len(set(seed_list)) != len(seed_list):

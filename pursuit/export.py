@@ -212,7 +212,10 @@ class ExportConfig:
     opset: int = 18
     check_envs: int = 4  # sub-environments of the parity rollout
     check_steps: int = 32  # env steps of the parity rollout
-    atol: float = 1e-5  # largest |ONNX - torch| accepted
+    atol: float = 1e-5  # largest |ONNX - torch| accepted, in (0, MAX_ATOL]
+
+
+MAX_ATOL = 1e-2  # 0.5 % of the action range: a larger error is another policy, not a rounding
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
@@ -242,10 +245,7 @@ def _observation_meta(cfg) -> dict:
 
 
 def _onnx_export(module: nn.Module, example: tuple, path: Path, opset: int, recurrent: bool) -> None:
-    from pursuit.extras import require_extra
-
-    onnx = require_extra("onnx", "export", "ONNX export")
-    require_extra("onnxscript", "export", "ONNX export")
+    onnx = _require_onnx()
     batch = torch.export.Dim("batch")
     names = ["observation", "hidden"] if recurrent else ["observation"]
     outputs = ["action", "next_hidden"] if recurrent else ["action"]
@@ -267,6 +267,10 @@ def _onnx_export(module: nn.Module, example: tuple, path: Path, opset: int, recu
     model = onnx.load(str(path), load_external_data=True)
     onnx.save_model(model, str(path), save_as_external_data=False)
     data.unlink(missing_ok=True)
+    written = next((int(o.version) for o in model.opset_import if o.domain in ("", "ai.onnx")), None)
+    if written != opset:  # the exporter may fall back to another opset; the meta must say which
+        raise ExportError(f"asked for opset={opset}, but torch's exporter wrote opset {written}; "
+                          f"export with opset={written}")
 
 
 def export_actor(checkpoint: str | Path, out_dir: str | Path | None = None, *, opset: int = 18,
@@ -278,6 +282,7 @@ def export_actor(checkpoint: str | Path, out_dir: str | Path | None = None, *, o
     from pursuit.builders import config_from_yaml, make_env, policy_from_checkpoint
     from pursuit.checkpoint import load_checkpoint
 
+    check_opset(opset)  # and the ONNX modules are installed, before any file is written
     file = resolve_checkpoint(checkpoint)
     payload = load_checkpoint(file)
     cfg = config_from_yaml(payload["config"])
@@ -337,7 +342,35 @@ def parse_args(argv: list[str]):
         raise ExportError("nothing to export: give checkpoint=PATH (a checkpoint file or a training run dir)")
     if cfg.check_envs < 1 or cfg.check_steps < 1:
         raise ExportError("check_envs and check_steps must be >= 1")
+    if not (0.0 < cfg.atol <= MAX_ATOL):  # NaN fails this too: a NaN tolerance accepts no error and
+        # every comparison with it is False, which switched the parity check off
+        raise ExportError(f"atol={cfg.atol} must be in (0, {MAX_ATOL:g}] (actions lie in [-1, 1]); "
+                          f"e.g. atol=1e-5")
+    check_opset(cfg.opset)
     return cfg
+
+
+MIN_OPSET = 18  # torch.onnx's exporter (dynamo=True) writes opset 18 and later
+
+
+def check_opset(opset: int) -> None:
+    """One line unless ``opset`` is one the exporter can write and the installed onnx can read."""
+    onnx = _require_onnx()
+    newest = int(onnx.defs.onnx_opset_version())
+    if not MIN_OPSET <= opset <= newest:
+        raise ExportError(f"opset={opset} is out of range: torch's exporter writes opsets {MIN_OPSET} to "
+                          f"{newest} (the installed onnx's newest); e.g. opset={MIN_OPSET}")
+
+
+def _require_onnx():
+    """Every module ONNX export needs, before anything is written (a missing one used to leave
+    actor.pt and actor.pt2 without export_meta.json)."""
+    from pursuit.extras import require_extra
+
+    onnx = require_extra("onnx", "export", "ONNX export")
+    require_extra("onnxscript", "export", "ONNX export")
+    require_extra("onnxruntime", "export", "the ONNX parity check")
+    return onnx
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pursuit.cli_args import os_error_line
 from pursuit.maps import NAMED_MAPS, STAGE5_BAND_TARGETS, load_map, stage5_map
 from pursuit.world import VoxelMap
 
@@ -177,8 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except (ValueError, OSError) as err:  # MapFormatError and UnknownMapError are ValueErrors
+    except ValueError as err:  # MapFormatError and UnknownMapError are ValueErrors
         print(f"pursuit-map: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"pursuit-map: error: {os_error_line(err)}", file=sys.stderr)
         return 2
     return 0
 

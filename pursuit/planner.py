@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from pathlib import Path
 
 import torch
@@ -78,7 +77,7 @@ class Planner:
             start = time.perf_counter()
             tables = self._compute()
             self.precompute_seconds = time.perf_counter() - start
-            cache.atomic_torch_save(tables, self.cache_path)
+            cache.save_table(tables, self.cache_path)
         self.num_goals = int(tables["num_goals"])
         self.num_slots = int(tables["num_slots"])
         self.distance_step_m = float(tables["step_m"])
@@ -106,18 +105,8 @@ class Planner:
 
     def _load_cache(self, path: Path) -> dict | None:
         """The cached tables, or None (with a warning) when the file is missing, corrupt or stale."""
-        if not path.is_file():
-            return None
-        try:
-            # mmap: the table is paged in on first use (and shared by processes on the same map).
-            data = torch.load(path, weights_only=True, mmap=True)
-            problem = self._cache_problem(data)
-        except Exception as err:  # any unreadable file is recomputed; the cause goes in the warning
-            problem = f"unreadable ({type(err).__name__}: {(str(err).splitlines() or [''])[0]})"
-        if problem is None:
-            return data
-        warnings.warn(f"planner cache {path} is {problem}; recomputing it", RuntimeWarning, stacklevel=3)
-        return None
+        # mmap: the table is paged in on first use (and shared by processes on the same map).
+        return cache.load_table(path, self._cache_problem, "planner", mmap=True)
 
     def _cache_problem(self, data) -> str | None:
         if not isinstance(data, dict) or data.get("format") != CACHE_FORMAT:
@@ -276,10 +265,12 @@ class Planner:
         off = off.sub_(hop * along.unsqueeze(-1))
         if length:
             # The saturating pull: lateral fraction tanh(|e| / length) of the speed, i.e. the mix
-            # h + sinh(|e| / length) e / |e| (docs/planner.md, "Delay").
+            # h + sinh(|e| / length) e / |e| (docs/planner.md, "Delay"), divided by cosh(|e| / length)
+            # so that no term overflows (sinh is inf past 89 in float32; 1 / cosh is then 0).
             norm = (off * off) @ self._ones3
             norm = norm.sqrt_().clamp_min_(1e-9).unsqueeze(-1)
-            follow = off.mul_(torch.sinh(norm / length) / norm).add_(hop)
+            u = norm / length
+            follow = off.mul_(torch.tanh(u) / norm).add_(hop / torch.cosh(u))
         else:
             follow = off.mul_(gain).add_(hop)
         near = self._near(src_flat, dst_flat).add_(self._arrived_lut.index_select(0, code)).clamp_(max=1.0)

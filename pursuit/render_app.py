@@ -54,6 +54,9 @@ def parse_args(argv: list[str]):
         raise RenderAppError("give checkpoint=PATH or baseline=apf_pn (exactly one)")
     if cfg.max_frames < 2 or cfg.fps < 1:
         raise RenderAppError(f"max_frames must be >= 2 and fps >= 1, got {cfg.max_frames} and {cfg.fps}")
+    from pursuit.devices import resolve_device
+
+    resolve_device(cfg.device)
     return cfg
 
 

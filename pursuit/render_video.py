@@ -9,6 +9,7 @@ figure is drawn once and its artists are moved frame by frame, so a frame costs 
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import asdict
 from pathlib import Path
 
@@ -180,6 +181,9 @@ def render_record(record: EpisodeRecord, voxel_map, out_dir: str | Path, *, vide
             mp4 = write_mp4(frames, out / "episode.mp4", fps=fps)
             if mp4 is not None:
                 paths["mp4"] = mp4
+            else:  # said, not silent: the default asks for mp4 too, so it is not an error
+                print("pursuit-render: episode.mp4 skipped: imageio-ffmpeg is not installed; "
+                      "pip install 'pursuit[export]' brings it (or pass video=[gif])", file=sys.stderr)
     paths["record"] = out / "episode.npz"
     record.save(paths["record"])
     meta = {k: v for k, v in asdict(record).items() if not isinstance(v, np.ndarray)}

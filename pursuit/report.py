@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from pursuit import metrics
+from pursuit.cli_args import os_error_line
 from pursuit.eval_config import SUITES
 from pursuit.report_tables import (
     SWEEP_LABELS,
@@ -236,6 +237,9 @@ def main(argv: list[str] | None = None) -> int:
         archived = archive_runs(find_runs(args.runs), args.archive) if args.archive else []
     except (ReportError, metrics.EpisodeTableError) as err:
         print(f"pursuit-report: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"pursuit-report: {os_error_line(err)}", file=sys.stderr)
         return 2
     print(f"wrote {report.markdown} ({len(report.plots)} plots) and {report.marl_eval}")
     if archived:

@@ -15,8 +15,8 @@ import time
 
 import torch
 
-from pursuit.cache import atomic_torch_save, load_table
 from pursuit.cache import cache_dir as resolve_cache_dir
+from pursuit.cache import load_table, save_table
 from pursuit.sensing_lidar import (
     CENTRE_BIT,
     NEIGHBOUR_WEIGHTS,
@@ -105,7 +105,7 @@ class Sensing:
         self.loaded_from_cache = tables is not None
         if tables is None:
             tables = self._build()
-            atomic_torch_save(tables, self.cache_path)
+            save_table(tables, self.cache_path)
         self.build_seconds = time.perf_counter() - start
         # Code 0 (no face within range) reads a plane at +inf, so that it needs no test at query time.
         far_plane = tables["far_plane"].clone()

@@ -41,10 +41,12 @@ from pursuit.builders import (
     set_stage,
     signature,
 )
-from pursuit.cli_args import is_pursuit_error, print_error
+from pursuit.cache import remove_orphan_temp_files
+from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
 from pursuit.curriculum import Curriculum
+from pursuit.devices import resolve_device
 from pursuit.logging_utils import (
     episode_metrics,
     exploration_metrics,
@@ -67,7 +69,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     seed_everything(cfg.seed)
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
-    device = torch.device(cfg.device)
+    device = resolve_device(cfg.device)
     recurrent = cfg.model.name == "gru"
     frames_per_batch = cfg.train.num_envs * cfg.train.rollout_steps
     n_iterations = max(1, cfg.train.total_frames // frames_per_batch)
@@ -156,6 +158,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
 
     logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
     checkpoint_dir = output_dir / "checkpoints"
+    remove_orphan_temp_files(checkpoint_dir)  # left by a run of this folder killed mid-write
     # A time-limited run ends at its time budget long before its frame total (the default 50 M), so
     # its bar counts seconds of the budget, and the frames go in the postfix; otherwise it counts frames.
     timed = bool(cfg.train.time_limit_min)
@@ -337,6 +340,8 @@ def _hydra_main(cfg: DictConfig) -> float:
         # Exit here rather than let Hydra report a failed job: it would add its own line first.
         if is_bad_input(exc):
             exit_with(exc)
+        if isinstance(exc, OSError):
+            exit_with(OutputError(os_error_line(exc)))
         raise
     return float(metrics.get("episode/success", float("nan")))
 
@@ -363,6 +368,8 @@ def main() -> None:
     except Exception as exc:
         if is_bad_input(exc):
             exit_with(exc)
+        if isinstance(exc, OSError):  # Hydra's own output folder, before the job runs
+            exit_with(OutputError(os_error_line(exc)))
         raise
 
 

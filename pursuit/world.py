@@ -149,6 +149,9 @@ class VoxelMap:
         """Read a file written by `save`; anything else raises one `MapFormatError` line."""
         path = Path(path)
         fix = "regenerate it with `pursuit-map save NAME --out FILE`"
+        if path.is_dir():
+            raise MapFormatError(f"map {path} is a folder, not a map file; pass a .npz written by "
+                                 f"pursuit-map, or {fix}")
         if not path.is_file():
             raise MapFormatError(f"map file {path} does not exist; check the path or {fix}")
         try:

@@ -68,8 +68,13 @@ class Evil:
 def test_weights_only_refuses_pickled_code(tmp_path):
     path = tmp_path / "evil.pt"
     torch.save({"format": ck.FORMAT_VERSION, "x": Evil()}, path)
-    with pytest.raises(ck.CheckpointError, match="unreadable"):
+    with pytest.raises(ck.CheckpointError, match="unreadable") as info:
         ck.load_checkpoint(path)
+    # In this project's words: not torch's text, with its colour codes and its advice to load with
+    # weights_only=False (which would run the code).
+    text = str(info.value)
+    assert "\x1b" not in text and "weights_only=False" not in text and "\n" not in text
+    assert "Python objects other than tensors" in text
 
 
 def test_compatibility_mismatch_names_the_setting():
@@ -221,7 +226,7 @@ def test_truncated_and_text_files_are_refused_in_one_line(tmp_path, damage):
         last.write_text("epoch,loss\n1,0.5\n")
     with pytest.raises(ck.CheckpointError, match="unreadable") as info:
         ck.load_checkpoint(last)
-    assert "\n" not in str(info.value)
+    assert "\n" not in str(info.value) and "\x1b" not in str(info.value)
 
 
 def test_orphan_temp_files_of_dead_writers_are_cleaned_and_live_ones_kept(tmp_path):

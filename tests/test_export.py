@@ -118,3 +118,47 @@ def test_bad_input_is_one_line_and_exit_2(capsys, args, message):
     assert main(args) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(err) == 1 and message in err[0] and err[0].startswith("pursuit-export: ")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["checkpoint=x", "atol=nan"], "atol=nan must be in (0, 0.01]"),
+    (["checkpoint=x", "atol=0"], "atol=0.0 must be in"),
+    (["checkpoint=x", "opset=5"], "opset=5 is out of range"),
+    (["checkpoint=x", "opset=99"], "opset=99 is out of range"),
+])  # fmt: skip
+def test_a_tolerance_or_opset_that_would_not_hold_is_refused(capsys, args, message):
+    """atol=nan used to switch the parity check off and exit 0; opset=5 printed an onnx traceback,
+    wrote opset 18 and recorded 5."""
+    assert main(args) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and message in err[0], err
+
+
+def test_the_opset_asked_for_is_the_opset_written(tmp_path):
+    import onnx
+
+    run = tmp_path / "run"
+    save_untrained_checkpoint(run, "model.actor_cells=[16]")
+    meta = export_actor(run, opset=20, check_envs=1, check_steps=2)
+    model = onnx.load(str(Path(meta["out"]) / "actor.onnx"))
+    assert {o.version for o in model.opset_import if o.domain in ("", "ai.onnx")} == {20}
+    assert meta["opset"] == 20
+
+
+def test_a_missing_onnx_module_writes_nothing(tmp_path, capsys, monkeypatch):
+    """A missing onnxscript used to leave actor.pt and actor.pt2 without export_meta.json."""
+    import pursuit.extras
+
+    run = tmp_path / "run"
+    save_untrained_checkpoint(run, "model.actor_cells=[16]")
+    real = pursuit.extras.importlib.import_module
+
+    def no_onnxscript(name, *a):
+        if name == "onnxscript":
+            raise ImportError(name)
+        return real(name, *a)
+
+    monkeypatch.setattr(pursuit.extras.importlib, "import_module", no_onnxscript)
+    assert main([f"checkpoint={run}", f"out={tmp_path / 'out'}"]) == 2
+    assert "pip install 'pursuit[export]'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -279,7 +279,7 @@ def test_damaged_cache_is_recomputed_with_a_warning(tmp_path, damage):
     else:
         other = Planner(random_map(13, (8, 8, 4), 0.15), cache_dir=tmp_path / "other")
         path.write_bytes(other.cache_path.read_bytes())
-    with pytest.warns(RuntimeWarning, match="recomputing"):
+    with pytest.warns(RuntimeWarning, match="rebuilding"):
         again = Planner(voxel_map, cache_dir=tmp_path)
     assert not again.loaded_from_cache
     torch.testing.assert_close(again.distance(points, points.flip(0)), expected)

@@ -250,3 +250,15 @@ def test_curves_refuse_a_folder_without_logs(tmp_path):
 def test_moving_average_skips_nan():
     values = np.array([1.0, np.nan, 3.0, 5.0])
     assert np.allclose(moving_average(values, 2), [1.0, 1.0, 3.0, 4.0])
+
+
+def test_an_mp4_asked_for_without_its_extra_is_said_not_skipped_silently(tmp_path, capsys, monkeypatch):
+    import pursuit.render_video as rv
+
+    monkeypatch.setattr(rv, "mp4_available", lambda: False)
+    out = tmp_path / "render"
+    args = ["baseline=apf_pn", "map=tiny", "seed=3", "stage=1", "env.max_steps=20", "max_frames=4",
+            f"out={out}", "video=[mp4]", "tracker.backend=none"]
+    assert main(args) == 0
+    assert not (out / "episode.mp4").exists()
+    assert "episode.mp4 skipped: imageio-ffmpeg is not installed" in capsys.readouterr().err

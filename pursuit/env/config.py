@@ -185,6 +185,73 @@ def first_non_finite(node, prefix: str = "") -> tuple[str, float] | None:
     return None
 
 
+# Ranges of the numeric settings beyond "positive", each with the reason that sets it: a value
+# outside would run, but not the game (or not on this machine). (low, high, unit, reason); a
+# bound of None is open. The per-step bound (step_bound below) needs the map's voxel edge.
+BOUNDS: dict[str, tuple[float | None, float | None, str, str]] = {
+    "dt": (0.01, 0.5, "s", "the sensing and the collision test run once a step: beyond 0.5 s a pursuer "
+           "at 8 m/s moves over half a voxel between them; below 10 ms (a flight controller's outer "
+           "loop) the closing speeds divide by nearly nothing"),
+    "yaw_rate_max": (None, 2 * math.pi, "rad/s", "one turn a second, beyond any quadrotor's yaw rate"),
+    "lidar_range": (None, 60.0, "m", "twice the paper's 30 m; the ray tables grow with the cube of the "
+                    "range"),
+    "visibility_range": (None, 120.0, "m", "twice the paper's 60 m; the line-of-sight tables grow with "
+                         "the cube of the range"),
+    "max_steps": (None, 100_000, "steps", "10,000 s of flight at dt 0.1 s; an evaluation batch runs as "
+                  "long as its longest episode"),
+    "team_crash_distance": (None, 6.0, "m", "pursuers spawn in distinct voxels, one voxel edge (6 m) "
+                            "apart, so a larger distance is a crash at the first step"),
+    "capture_radius": (None, 60.0, "m", "a capture is within sight: the 60 m visibility range of SPEC §3"),
+    "evader_speed": (0.0, None, "m/s", "a speed is not negative; speed x dt is capped at half a voxel edge"),
+    "evader_spawn_min_distance": (0.0, 120.0, "m", "twice the visibility range: the evader starts "
+                                  "where a search can find it"),
+    "team_spawn_spacing": (6.0, 60.0, "m", "four pursuers need distinct voxels (6 m), and a team starts "
+                           "together, within the 60 m visibility range"),
+    "evader_obstacle_distance": (0.0, 30.0, "m", "the evader senses obstacles as far as a pursuer's "
+                                 "30 m LiDAR; its table grows with the cube of the distance"),
+    "frontier_reach_distance": (0.0, 60.0, "m", "a frontier goal is reached within sight, the 60 m "
+                                "visibility range"),
+}
+# Every reward weight is >= 0: the sign of each term is in SPEC §6's equation.
+REWARD_WEIGHTS = ("lambda_dir", "lambda_cap", "lambda_qual", "lambda_col", "lambda_imp", "lambda_lazy",
+                  "lambda_explore", "alpha_p", "alpha_v", "alpha_r")
+
+
+def _check_bounds(cfg: EnvConfig) -> None:
+    for key, (low, high, unit, reason) in BOUNDS.items():
+        value = getattr(cfg, key)
+        if value is None:
+            continue
+        if (low is not None and value < low) or (high is not None and value > high):
+            lo = "" if low is None else f">= {low:g} "
+            hi = "" if high is None else f"<= {high:g} "
+            raise EnvConfigError(
+                f"env.{key}={value:g} is out of range: it must be {lo}{'and ' if lo and hi else ''}{hi}"
+                f"{unit} ({reason}); pass a value in that range"
+            )
+    for key in REWARD_WEIGHTS:
+        if getattr(cfg.reward, key) < 0:
+            raise EnvConfigError(
+                f"env.reward.{key}={getattr(cfg.reward, key):g} must be >= 0 (the sign of each "
+                f"term is in the reward's equation, docs/spec.md §6); pass a non-negative weight"
+            )
+
+
+def step_bound(cfg: EnvConfig, voxel_size: float) -> None:
+    """One step moves no body more than half a voxel edge: the collision test reads the position
+    after each step, so a longer step could pass a one-voxel wall (and a free evader that cannot
+    find a legal step freezes). Raises one `EnvConfigError` line naming the setting."""
+    speed, _, _ = cfg.stage_values()
+    limit = voxel_size / 2.0
+    for name, value in (("evader_speed", speed), ("max_speed", max(cfg.max_speed))):
+        if value * cfg.dt > limit:
+            raise EnvConfigError(
+                f"env.{name}={value:g} m/s x env.dt={cfg.dt:g} s moves {value * cfg.dt:g} m a step, over "
+                f"half the map's {voxel_size:g} m voxel edge; keep speed x dt <= {limit:g} m "
+                f"(e.g. env.{name}<={limit / cfg.dt:g})"
+            )
+
+
 def _validate(cfg: EnvConfig) -> None:
     bad = first_non_finite(cfg, "env")
     if bad is not None:
@@ -229,6 +296,7 @@ def _validate(cfg: EnvConfig) -> None:
             f"env.evader_spawn_max_distance must be positive (null: anywhere), "
             f"got {cfg.evader_spawn_max_distance}"
         )
+    _check_bounds(cfg)
     speed, radius, _ = cfg.stage_values()
     if speed < 0 or radius <= 0:
         raise EnvConfigError(

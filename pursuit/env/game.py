@@ -14,7 +14,7 @@ import torch
 
 from pursuit.env import dynamics as dyn
 from pursuit.env import frontier
-from pursuit.env.config import GATE_TIMEOUT_STEPS, EnvConfig, EnvConfigError
+from pursuit.env.config import GATE_TIMEOUT_STEPS, EnvConfig, EnvConfigError, step_bound
 from pursuit.env.observation import ObsScales, build_observation, build_state, tracking_mode
 from pursuit.env.phase_timer import PhaseTimer
 from pursuit.env.reward import CONTRIB_RANGE, capture_quality, largest_angular_gap, pursuit_reward
@@ -39,6 +39,7 @@ class Game:
         self.max_speed = torch.tensor(cfg.max_speed, dtype=torch.float32, device=self.device)
         self.anchors, self.spawn_offsets = team_formation(tables, cfg.team_spawn_spacing, self.n)
         self.timer: PhaseTimer | None = None
+        step_bound(cfg, tables.voxel_size)
         if cfg.collision == "shield" and cfg.shield_distance >= tables.voxel_size:
             # The exact clearance is capped at one voxel edge (MapTables.clearance).
             raise EnvConfigError(

@@ -78,5 +78,5 @@ def start_tables(tables: MapTables, cfg: EnvConfig, anchors: torch.Tensor, offse
         ratios.append(t.explored_ratio(explored))
         goals.append(frontier.assign_goals(t, pos, alive, explored, min_angle=min_angle))
     out = torch.cat(words), torch.cat(ratios), torch.cat(goals)
-    table_cache.atomic_torch_save(tuple(x.cpu() for x in out), path)
+    table_cache.save_table(tuple(x.cpu() for x in out), path)
     return out

@@ -153,7 +153,7 @@ class MapTables:
         )
         if coverage is None:
             coverage = _coverage_words(centres, cell_centre, visibility_range, self.num_words, pad)
-            table_cache.atomic_torch_save(coverage, path)
+            table_cache.save_table(coverage, path)
         self.coverage = coverage.to(self.device)
 
         # Byte look-up for the explored ratio: byte b of the packed mask (little-endian words) holds

@@ -1,0 +1,31 @@
+"""The one `device` setting: a torch device this machine has, or one line that says why not."""
+
+from __future__ import annotations
+
+import torch
+
+
+class DeviceError(ValueError):
+    """A device setting that names no device, or one this machine does not have."""
+
+
+def resolve_device(name: str, key: str = "device") -> torch.device:
+    """``torch.device(name)`` when this machine has it; else one `DeviceError` line naming the fix."""
+    try:
+        device = torch.device(str(name))
+    except (RuntimeError, ValueError):
+        raise DeviceError(f"{key}={name} is not a torch device; use {key}=cpu, {key}=cuda or "
+                          f"{key}=cuda:N") from None
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise DeviceError(f"{key}={name}: torch sees no CUDA device on this machine (this torch is "
+                              f"{torch.__version__}); use {key}=cpu")
+        if device.index is not None and device.index >= count:
+            raise DeviceError(f"{key}={name}: this machine has {count} CUDA device(s), cuda:0 to "
+                              f"cuda:{count - 1}; pick one of them")
+    elif device.type == "mps" and not torch.backends.mps.is_available():
+        raise DeviceError(f"{key}={name}: torch sees no MPS device on this machine; use {key}=cpu")
+    elif device.type not in ("cpu", "cuda", "mps"):
+        raise DeviceError(f"{key}={name}: pursuit runs on cpu, cuda or mps; use one of them")
+    return device
