@@ -234,3 +234,36 @@ def test_fuzz_every_env_setting_runs_to_a_finite_result_or_is_refused_in_one_lin
         assert torch.isfinite(td["agents", "reward"]).all(), (key, value)
         if td["done"].any():
             td = env.reset()
+
+
+TRAIN_KEYS = ["train.num_envs", "train.rollout_steps", "train.total_frames", "train.num_epochs",
+              "train.minibatch_size", "train.lr", "train.desired_kl", "train.max_grad_norm",
+              "train.time_limit_min", "algorithm.gamma", "algorithm.lmbda", "algorithm.clip_epsilon",
+              "algorithm.entropy_coeff", "algorithm.target_kl", "model.explore_std", "model.residual_scale",
+              "model.init_std", "train.curriculum.promote_success", "train.curriculum.window"]
+INT_TRAIN_KEYS = {"train.num_envs", "train.rollout_steps", "train.total_frames", "train.num_epochs",
+                  "train.minibatch_size", "train.curriculum.window"}
+
+
+@settings(max_examples=60, deadline=None)
+@given(key=st.sampled_from(TRAIN_KEYS), value=VALUES)
+def test_fuzz_train_settings_are_accepted_inside_their_range_or_refused_in_one_line(key, value):
+    if key in INT_TRAIN_KEYS:
+        if not math.isfinite(value) or abs(value) > 1e12:
+            return
+        value = int(value)
+    cfg = make("+experiment=tiny")
+    node = cfg
+    *parents, leaf = key.split(".")
+    for part in parents:
+        node = node[part]
+    node[leaf] = value
+    try:
+        pc.validate(cfg)
+    except pc.ConfigError as err:
+        one_line(str(err))
+        return
+    assert math.isfinite(value)
+    if key in pc.UPPER_BOUNDS:
+        assert value <= pc.UPPER_BOUNDS[key][0]
+    assert value >= 0, (key, value)
