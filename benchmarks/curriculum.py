@@ -21,7 +21,7 @@ import csv
 import sys
 from pathlib import Path
 
-from pursuit.checkpoint import CheckpointError, load_checkpoint
+from pursuit.training.checkpoint import CheckpointError, load_checkpoint
 
 TARGET_MIN, MOONSHOT_MIN = 60.0, 30.0
 

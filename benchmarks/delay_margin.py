@@ -25,9 +25,9 @@ from hydra import compose, initialize_config_dir
 
 from pursuit.config import CONF_DIR
 from pursuit.env.config import EnvConfig
-from pursuit.eval_config import register_configs
-from pursuit.evaluate import evaluate_suite
-from pursuit.policies import scripted_source
+from pursuit.evaluation.config import register_configs
+from pursuit.evaluation.evaluate import evaluate_suite
+from pursuit.evaluation.policies import scripted_source
 
 STEP_M = EnvConfig.max_speed[0] * EnvConfig.dt  # metres per step at full forward speed (0.8)
 

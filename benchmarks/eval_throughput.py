@@ -50,11 +50,11 @@ def main() -> int:
 
     from hydra import compose, initialize_config_dir
 
-    from pursuit.eval_app import CONF_DIR
-    from pursuit.eval_config import register_configs, suite_settings
-    from pursuit.evaluate import evaluate_suite, make_eval_env, setting_env_config
-    from pursuit.metrics import read_csv
-    from pursuit.policies import RandomPolicy, checkpoint_source, scripted_source
+    from pursuit.evaluation.config import register_configs, suite_settings
+    from pursuit.evaluation.eval import CONF_DIR
+    from pursuit.evaluation.evaluate import evaluate_suite, make_eval_env, setting_env_config
+    from pursuit.evaluation.metrics import read_csv
+    from pursuit.evaluation.policies import RandomPolicy, checkpoint_source, scripted_source
 
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):

@@ -25,9 +25,9 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from pursuit.builders import make_env, make_policy, policy_from_checkpoint, set_stage
-from pursuit.evaluate import run_episodes
-from pursuit.train import CONF_DIR, train
+from pursuit.evaluation.evaluate import run_episodes
+from pursuit.training.builders import make_env, make_policy, policy_from_checkpoint, set_stage
+from pursuit.training.train import CONF_DIR, train
 
 TARGET = 0.8
 
@@ -71,7 +71,7 @@ def main() -> None:
     print(f"{'frames':>12} {'wall s':>8} {'batch success':>14} {'recent success':>15}")
     for step in steps[:: max(1, len(steps) // args.rows)] + steps[-1:]:
         print(f"{step:>12} {elapsed[step]:>8.0f} {batch[step]:>14.3f} {recent[step]:>15.3f}")
-    # The window holds the last episodes begun in the stage (pursuit.curriculum.Curriculum), so it
+    # The window holds the last episodes begun in the stage (pursuit.training.curriculum.Curriculum), so it
     # lags; its first crossing of the target is printed for the curve, and the target is judged on
     # the evaluation.
     reached = next((s for s in steps if recent[s] >= TARGET), None)

@@ -4,7 +4,7 @@
 
 Each argument is a `pursuit-eval` output folder (its `episodes.csv`). Prints, per setting, the
 success and collision of each side on the matched episodes and their paired difference with a 95 %
-bootstrap CI (`pursuit.metrics.paired_difference`).
+bootstrap CI (`pursuit.evaluation.metrics.paired_difference`).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pursuit import metrics
+from pursuit.evaluation import metrics
 
 
 def main() -> None:

@@ -14,10 +14,10 @@ import time
 
 import torch
 
-from pursuit import cache as table_cache
-from pursuit.maps import stage5_map
-from pursuit.planner import Planner
-from pursuit.world import VoxelMap
+from pursuit.world import cache as table_cache
+from pursuit.world.maps import stage5_map
+from pursuit.world.planner import Planner
+from pursuit.world.voxel_map import VoxelMap
 
 
 def random_map(seed: int = 0) -> VoxelMap:

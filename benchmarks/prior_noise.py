@@ -21,8 +21,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from learning import evaluate  # benchmarks/learning.py: Stage 1, env seed 12345
 
-from pursuit.builders import make_env, make_policy
 from pursuit.config import CONF_DIR
+from pursuit.training.builders import make_env, make_policy
 
 
 def main() -> None:

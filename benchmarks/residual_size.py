@@ -23,9 +23,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from pursuit.baselines.guidance import make_guidance_policy
 from pursuit.config import CONF_DIR, observation_blocks
 from pursuit.env.keys import ACTION, AGENT_INFO, OBS
-from pursuit.eval_config import register_configs, suite_settings
-from pursuit.evaluate import make_eval_env, setting_env_config
-from pursuit.policies import checkpoint_source
+from pursuit.evaluation.config import register_configs, suite_settings
+from pursuit.evaluation.evaluate import make_eval_env, setting_env_config
+from pursuit.evaluation.policies import checkpoint_source
 
 COMPONENTS = ("v_x", "v_y", "v_z", "yaw")
 

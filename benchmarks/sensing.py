@@ -1,4 +1,4 @@
-"""Benchmark of `pursuit.sensing` on the Stage-5 map: table precompute, cache load, memory, and
+"""Benchmark of `pursuit.world.sensing` on the Stage-5 map: table precompute, cache load, memory, and
 LiDAR / line-of-sight queries per second.
 
     .venv/bin/python benchmarks/sensing.py [--map stage5] [--device cpu] [--threads N] [--sizes 16384 262144]
@@ -16,9 +16,9 @@ import time
 
 import torch
 
-from pursuit import cache as table_cache
-from pursuit.maps import load_map
-from pursuit.sensing import Sensing
+from pursuit.world import cache as table_cache
+from pursuit.world.maps import load_map
+from pursuit.world.sensing import Sensing
 
 TARGETS = {"precompute_s": 20.0, "cache_load_s": 2.0, "table_mb": 250.0}
 

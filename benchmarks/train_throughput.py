@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/train_throughput.py [--iterations 3] [--rounds 3] [--threads 1] [--compile]
 
-Ours: `pursuit.train.train` (collect with PursuitEnv + transforms, multi-agent GAE, PPO epochs,
+Ours: `pursuit.training.train.train` (collect with PursuitEnv + transforms, multi-agent GAE, PPO epochs,
 logging, curriculum) at the given batch settings. Reference: the loop of torchrl's
 `sota-implementations/multiagent/mappo_ippo.py` on VMAS `simple_tag` with 4 adversaries (the
 trained group; the single prey holds still), with the same sub-envs, rollout steps, epochs,
@@ -37,7 +37,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacem
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
 
-from pursuit.train import CONF_DIR, train
+from pursuit.training.train import CONF_DIR, train
 
 
 def ours(args, baseline: str) -> float:

@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/update_profile.py [--baseline ours_lite] [--rounds 3] [--minibatches 32]
 
-Builds the default run's env, policy, critic and loss (`pursuit.builders`, as `pursuit-train` does),
+Builds the default run's env, policy, critic and loss (`pursuit.training.builders`, as `pursuit-train` does),
 collects one batch with torchrl's `Collector`, computes GAE, then times minibatch steps (loss
 forward, backward, clipping, Adam) in two variants, alternating rounds in one process:
 
@@ -30,8 +30,8 @@ from hydra import compose, initialize_config_dir
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
-from pursuit.builders import make_critic, make_env, make_loss, make_policy
-from pursuit.train import CONF_DIR, LOSS_KEYS, train_keys_of
+from pursuit.training.builders import make_critic, make_env, make_loss, make_policy
+from pursuit.training.train import CONF_DIR, LOSS_KEYS, train_keys_of
 
 
 def build(cfg, functional: bool):

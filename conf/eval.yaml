@@ -1,5 +1,5 @@
 # pursuit-eval: evaluate a checkpoint (checkpoint=PATH) or a scripted baseline (baseline=apf_pn) on a
-# suite of SPEC §9 (suite=main|speed|yaw|noise|delay|zeroshot). Schema: pursuit/eval_config.py.
+# suite of SPEC §9 (suite=main|speed|yaw|noise|delay|zeroshot). Schema: pursuit/evaluation/config.py.
 # Quick run: pursuit-eval baseline=apf_pn suite=speed episodes=20 seeds=1
 defaults:
   - pursuit_eval_schema

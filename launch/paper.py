@@ -27,7 +27,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from pursuit.config import CONF_DIR  # the package's one definition
-from pursuit.eval_config import SUITES  # SPEC §9, in report order
+from pursuit.evaluation.config import SUITES  # SPEC §9, in report order
 
 LEARNED = ("ours_lite", "full_obs", "euclidean", "local_no_gate", "ctde_mappo")  # SPEC §8, trained
 SCRIPTED = ("apf_pn",)  # SPEC §8, evaluated only
@@ -177,7 +177,7 @@ def compose(config_name: str, overrides: list[str]):
     if config_name == "config":
         import pursuit.config  # noqa: F401 - registers pursuit_schema
     else:
-        from pursuit.eval_config import register_configs
+        from pursuit.evaluation.config import register_configs
 
         register_configs()
     try:
@@ -190,13 +190,13 @@ def compose(config_name: str, overrides: list[str]):
 
 
 def planned_iterations(cfg) -> int:
-    """Iterations a run of this config trains; the formula of pursuit.train.train."""
+    """Iterations a run of this config trains; the formula of pursuit.training.train.train."""
     frames_per_batch = cfg.train.num_envs * cfg.train.rollout_steps
     return max(1, cfg.train.total_frames // frames_per_batch)
 
 
 def read_checkpoint(path: Path) -> dict:
-    from pursuit.checkpoint import CheckpointError, load_checkpoint
+    from pursuit.training.checkpoint import CheckpointError, load_checkpoint
 
     try:
         return load_checkpoint(path)
@@ -260,7 +260,7 @@ def trained_runs(opts) -> tuple[list[dict], list[str]]:
 
 def eval_request(suite: str, app_overrides: list[str]) -> dict:
     """What pursuit-eval records in eval_meta.json for this suite: settings, episodes and seeds."""
-    from pursuit.eval_config import resolve_counts, suite_settings
+    from pursuit.evaluation.config import resolve_counts, suite_settings
 
     cfg = compose("eval", [f"suite={suite}", *app_overrides])
     episodes, seeds = resolve_counts(cfg.suite, cfg.episodes, cfg.seeds)

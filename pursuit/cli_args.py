@@ -14,6 +14,8 @@ from collections.abc import Callable
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from pursuit.errors import PursuitError
+
 
 def parse_key_values(schema_cls, argv: list[str], error_cls: type[Exception], example: str) -> DictConfig:
     schema = OmegaConf.structured(schema_cls)
@@ -42,7 +44,7 @@ _OS_REASONS = {
 }
 
 
-class OutputError(ValueError):
+class OutputError(PursuitError):
     """A file or folder a command must write cannot be written; the message names it."""
 
 
@@ -55,9 +57,9 @@ def os_error_line(err: OSError) -> str:
 
 
 def is_pursuit_error(exc: BaseException) -> bool:
-    """A pursuit ValueError subclass is bad input, reported on one line; a library's own
-    ValueError is a bug to see in full."""
-    return isinstance(exc, ValueError) and type(exc).__module__.startswith("pursuit")
+    """A `PursuitError` is bad input, reported on one line; any other exception (a library's own
+    ValueError included) is a bug to see in full."""
+    return isinstance(exc, PursuitError)
 
 
 def one_line(err: BaseException) -> str:

@@ -18,6 +18,7 @@ from omegaconf import MISSING
 
 from pursuit.env.config import STAGES, EnvConfig
 from pursuit.env.layout import BLOCKS, PROFILES
+from pursuit.errors import PursuitError
 
 
 def _conf_dir() -> Path:
@@ -33,7 +34,7 @@ def _conf_dir() -> Path:
 CONF_DIR = _conf_dir()  # the one definition; apps, launchers and tests import it
 
 
-class ConfigError(ValueError):
+class ConfigError(PursuitError):
     """A config value that is well typed but not allowed; the message names the key and the fix."""
 
 

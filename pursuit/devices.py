@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import torch
 
+from pursuit.errors import PursuitError
 
-class DeviceError(ValueError):
+
+class DeviceError(PursuitError):
     """A device setting that names no device, or one this machine does not have."""
 
 

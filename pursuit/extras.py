@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import importlib
 
+from pursuit.errors import PursuitError
 
-class MissingExtraError(ValueError):
+
+class MissingExtraError(PursuitError):
     """An optional dependency is not installed; the message names the pip extra that brings it."""
 
 

@@ -9,7 +9,7 @@ from tensordict import TensorDict
 
 from pursuit.baselines.apf_pn import ApfPnController, make_apf_pn_policy
 from pursuit.env.layout import BLOCKS, OBS_DIM
-from pursuit.world import NEIGHBOUR_OFFSETS
+from pursuit.world.voxel_map import NEIGHBOUR_OFFSETS
 
 
 def ray(offset):
@@ -111,11 +111,11 @@ def test_policy_module_writes_agent_actions_and_rejects_masked_observations():
 
 
 def test_captures_a_slow_evader_in_open_space(tmp_path):
-    pytest.importorskip("pursuit.sensing", reason="the env needs pursuit.sensing")
+    pytest.importorskip("pursuit.world.sensing", reason="the env needs pursuit.world.sensing")
     from pursuit.env import PursuitEnv
-    from pursuit.evaluate import run_episodes
-    from pursuit.policies import RandomPolicy
-    from pursuit.world import VoxelMap
+    from pursuit.evaluation.evaluate import run_episodes
+    from pursuit.evaluation.policies import RandomPolicy
+    from pursuit.world.voxel_map import VoxelMap
 
     occupied = np.zeros((16, 16, 6), dtype=bool)
     occupied[7:9, 7:9, :2] = True  # one small pillar, so the map is not degenerate

@@ -17,10 +17,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import pursuit.config as pc
-from pursuit import cache
 from pursuit.env import PursuitEnv
 from pursuit.env.config import BOUNDS, EnvConfigError, resolve_env_config
-from pursuit.eval_config import EvalConfigError, resolve_counts
+from pursuit.evaluation.config import EvalConfigError, resolve_counts
+from pursuit.world import cache
 
 CONF = str(pc.CONF_DIR)
 BIN = Path(sys.executable).parent
@@ -103,8 +103,8 @@ def test_eval_counts_outside_their_range_are_refused_in_words_that_fit():
 
 # ----- misleading lines --------------------------------------------------------------------
 def test_a_folder_given_as_a_map_is_called_a_folder(tmp_path):
-    from pursuit.maps import load_map
-    from pursuit.world import MapFormatError
+    from pursuit.world.maps import load_map
+    from pursuit.world.voxel_map import MapFormatError
 
     with pytest.raises(MapFormatError, match="is a folder, not a map file"):
         load_map(str(tmp_path))  # it said "does not exist"
@@ -165,7 +165,7 @@ def test_an_unwritable_cache_folder_names_its_variable(blocked, monkeypatch):
 @pytest.mark.parametrize("device", ["tpu9", "cuda", "cuda:7"])
 def test_a_device_this_machine_lacks_is_one_line(device, tmp_path, capsys):
     from pursuit.devices import DeviceError, resolve_device
-    from pursuit.eval_app import run_app
+    from pursuit.evaluation.eval import run_app
 
     if device.startswith("cuda") and torch.cuda.is_available() and torch.cuda.device_count() > 7:
         pytest.skip("this machine has that device")
@@ -178,7 +178,7 @@ def test_a_device_this_machine_lacks_is_one_line(device, tmp_path, capsys):
 
 
 def test_a_run_that_starts_in_a_killed_runs_folder_removes_its_orphan_temp_files(tmp_path):
-    from pursuit.train import train
+    from pursuit.training.train import train
 
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()

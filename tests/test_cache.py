@@ -9,11 +9,11 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pursuit import cache
 from pursuit.env import PursuitEnv
-from pursuit.maps import load_map
-from pursuit.planner import Planner
-from pursuit.sensing import Sensing
+from pursuit.world import cache
+from pursuit.world.maps import load_map
+from pursuit.world.planner import Planner
+from pursuit.world.sensing import Sensing
 
 
 @settings(max_examples=40, deadline=None)

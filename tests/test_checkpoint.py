@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from pursuit import checkpoint as ck
-from pursuit.curriculum import Curriculum
+from pursuit.training import checkpoint as ck
+from pursuit.training.curriculum import Curriculum
 
 
 def payload(value: float, baseline="ours_lite", seed=0):
@@ -253,8 +253,8 @@ def test_running_episodes_restore_the_game_the_transforms_and_the_carrier(tmp_pa
     from hydra import compose, initialize_config_dir
     from torchrl.collectors import Collector
 
-    from pursuit.builders import make_env, make_policy
     from pursuit.config import CONF_DIR
+    from pursuit.training.builders import make_env, make_policy
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         overrides = ["+experiment=tiny", "model=gru", "model.gru_hidden=8", "env.stage=3"]  # stage 3: gated

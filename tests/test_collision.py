@@ -18,11 +18,11 @@ from pursuit.env.config import EnvConfig
 from pursuit.env.dynamics import pursuer_events
 from pursuit.env.layout import OBS_LAYOUT
 from pursuit.env.tables import MapTables
-from pursuit.maps import load_map
-from pursuit.planner import Planner
-from pursuit.sensing import Sensing
 from pursuit.transforms import VisibilityGate
-from pursuit.world import VoxelMap
+from pursuit.world.maps import load_map
+from pursuit.world.planner import Planner
+from pursuit.world.sensing import Sensing
+from pursuit.world.voxel_map import VoxelMap
 
 VOXEL = 6.0
 
@@ -103,7 +103,7 @@ def test_a_shield_trigger_ends_the_episode_as_a_shield_collision():
     info = nxt["agents", "info"]
     assert info["shield"][0, 0] and info["crash"][0, 0] and not info["obstacle_hit"][0, 0]
     assert nxt["terminated"][0] and nxt["info", "collision"][0]
-    from pursuit.evaluate import _collision_kind
+    from pursuit.evaluation.evaluate import _collision_kind
 
     assert _collision_kind(nxt, 1).tolist() == [3]  # "shield" in COLLISION_KINDS
 
@@ -192,8 +192,8 @@ def test_the_env_gate_and_the_gate_transform_agree_and_evaluation_builds_none():
 
     from omegaconf import OmegaConf
 
-    from pursuit.builders import make_env
     from pursuit.config import Config
+    from pursuit.training.builders import make_env
 
     cfg = OmegaConf.merge(OmegaConf.structured(Config), {"env": {"map": "tiny"}})
     assert make_env(cfg, num_envs=1, training=True).base_env.game.training_gate
@@ -225,7 +225,7 @@ def test_a_nan_action_is_read_as_zero_and_flagged():
     flags = nxt["agents", "info", "nan_action"].squeeze(-1)
     assert flags.tolist() == [[False, True, False, False], [False] * 4]
     # The trainer counts them per batch (and says so in its log).
-    from pursuit.logging_utils import nan_action_metrics
+    from pursuit.training.logging_utils import nan_action_metrics
 
     assert nan_action_metrics(env.step(td)) == {"env/nan_actions": 1.0}
     assert nan_action_metrics(ref.step(td_ref)) == {"env/nan_actions": 0.0}

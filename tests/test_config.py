@@ -122,7 +122,7 @@ def test_non_finite_floats_are_refused_in_one_line(override):
 
 def test_non_finite_env_settings_are_refused_by_the_env_and_the_eval_app(capsys, tmp_path):
     from pursuit.env.config import EnvConfigError, resolve_env_config
-    from pursuit.eval_app import run_app
+    from pursuit.evaluation.eval import run_app
 
     with pytest.raises(EnvConfigError, match=r"env\.reward\.d0=inf"):
         resolve_env_config({"reward": {"d0": float("inf")}})
@@ -144,7 +144,7 @@ def test_explore_experiment_is_config_only_and_the_coverage_term_is_the_training
     from hydra import compose, initialize_config_dir
 
     from pursuit.env.config import EnvConfig
-    from pursuit.train import CONF_DIR
+    from pursuit.training.train import CONF_DIR
 
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
         plain = compose("config")
@@ -164,7 +164,7 @@ def test_paper_cpu_preset_composes_for_every_learned_baseline_with_one_reward():
     from omegaconf import OmegaConf
 
     from pursuit.config import validate
-    from pursuit.train import CONF_DIR
+    from pursuit.training.train import CONF_DIR
 
     cfgs = {}
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):

@@ -11,9 +11,9 @@ from torchrl.envs.utils import check_env_specs
 
 from pursuit.env import STAGES, EnvConfig, EnvConfigError, PursuitEnv
 from pursuit.env.state import state_bytes_per_env
-from pursuit.maps import load_map
-from pursuit.planner import Planner
-from pursuit.sensing import Sensing
+from pursuit.world.maps import load_map
+from pursuit.world.planner import Planner
+from pursuit.world.sensing import Sensing
 
 
 @functools.cache

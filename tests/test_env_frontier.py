@@ -9,7 +9,7 @@ import torch
 
 from pursuit.env import frontier
 from pursuit.env.tables import MapTables
-from pursuit.maps import load_map
+from pursuit.world.maps import load_map
 
 
 @functools.cache

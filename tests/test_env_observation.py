@@ -12,9 +12,9 @@ import torch
 
 from pursuit.env import PursuitEnv
 from pursuit.env.layout import BLOCKS, PROFILES, indices
-from pursuit.maps import load_map
-from pursuit.planner import Planner
-from pursuit.sensing import Sensing
+from pursuit.world.maps import load_map
+from pursuit.world.planner import Planner
+from pursuit.world.sensing import Sensing
 
 N = 4
 

@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 
 from pursuit.env import PursuitEnv
 from pursuit.env.dynamics import commanded_velocity
-from pursuit.maps import load_map
-from pursuit.planner import Planner
-from pursuit.sensing import Sensing
+from pursuit.world.maps import load_map
+from pursuit.world.planner import Planner
+from pursuit.world.sensing import Sensing
 
 E, N, STEPS = 4, 4, 12
 BOUNDS = torch.tensor([8.0, 4.0, 3.0])

@@ -1,4 +1,4 @@
-"""Packing the settings of a sweep into one batch (pursuit.eval_packing): each setting's episodes must
+"""Packing the settings of a sweep into one batch (pursuit.evaluation.packing): each setting's episodes must
 be the ones it plays alone, and the per-sub-env parameters must act as the config's would."""
 
 from __future__ import annotations
@@ -8,10 +8,10 @@ import torch
 from omegaconf import OmegaConf
 from test_evaluate import compose_eval  # tests/ is on sys.path (pytest's rootdir)
 
-from pursuit import metrics
 from pursuit.env.config import EnvConfigError
-from pursuit.evaluate import evaluate_suite
-from pursuit.policies import scripted_source
+from pursuit.evaluation import metrics
+from pursuit.evaluation.evaluate import evaluate_suite
+from pursuit.evaluation.policies import scripted_source
 from pursuit.transforms import ActionDelay, ObservationNoise
 from pursuit.transforms._channels import TransformConfigError
 
@@ -24,7 +24,7 @@ TINY = {"map": "tiny", "stage": 1, "max_steps": 160, "evader_policy": "geodesic"
 # the config's below), the noise sigma the delay's (and is checked against a lone transform below).
 @pytest.mark.parametrize("suite, sweep", [("speed", "[2.0,4.0,6.0]"), ("delay", "[0,1,3]")])
 def test_a_packed_sweep_plays_each_setting_as_it_plays_alone(tmp_path, monkeypatch, suite, sweep):
-    import pursuit.evaluate as evaluate
+    import pursuit.evaluation.evaluate as evaluate
 
     moves = []  # the packed batch is compacted (> 16 sub-envs live at half), each one alone is not
 

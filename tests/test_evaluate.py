@@ -14,11 +14,17 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from pursuit import metrics
-from pursuit.eval_app import CONF_DIR, main
-from pursuit.eval_config import EvalConfigError, Setting, register_configs, resolve_counts, suite_settings
-from pursuit.evaluate import evaluate_suite, run_episodes
-from pursuit.policies import PolicySource, RandomPolicy, scripted_source
+from pursuit.evaluation import metrics
+from pursuit.evaluation.config import (
+    EvalConfigError,
+    Setting,
+    register_configs,
+    resolve_counts,
+    suite_settings,
+)
+from pursuit.evaluation.eval import CONF_DIR, main
+from pursuit.evaluation.evaluate import evaluate_suite, run_episodes
+from pursuit.evaluation.policies import PolicySource, RandomPolicy, scripted_source
 
 SPEC_SWEEPS = {  # SPEC §9, typed in by hand from the table
     "main": ("none", [None], 500, 3),
@@ -218,9 +224,9 @@ def tiny_training_config():
 
 
 def test_end_to_end_train_evaluate_report(tmp_path, capsys):
-    pytest.importorskip("pursuit.sensing", reason="the env needs pursuit.sensing")
-    from pursuit.report import main as report_main
-    from pursuit.train import train
+    pytest.importorskip("pursuit.world.sensing", reason="the env needs pursuit.world.sensing")
+    from pursuit.reporting.report import main as report_main
+    from pursuit.training.train import train
 
     train(tiny_training_config(), tmp_path / "train")
     checkpoint = tmp_path / "train" / "checkpoints" / "last.pt"
@@ -291,7 +297,7 @@ def test_end_to_end_train_evaluate_report(tmp_path, capsys):
 
 
 def _tiny_eval_env_factory(source=None, action_delay: int = 0, noise_sigma: float = 0.0, **env):
-    from pursuit.evaluate import make_eval_env
+    from pursuit.evaluation.evaluate import make_eval_env
 
     source = source or scripted_source("apf_pn")
     env_cfg = OmegaConf.merge(source.env_config, {"map": "tiny", "stage": 1, "max_steps": 160, **env})
@@ -308,7 +314,7 @@ def _tiny_eval_env_factory(source=None, action_delay: int = 0, noise_sigma: floa
 def _untrained_gru_source(directory: Path) -> PolicySource:
     from test_export import save_untrained_checkpoint  # tests/ is on sys.path (pytest's rootdir)
 
-    from pursuit.policies import checkpoint_source
+    from pursuit.evaluation.policies import checkpoint_source
 
     path = save_untrained_checkpoint(directory, "model=gru", "model.gru_hidden=16", "model.actor_cells=[16]")
     return checkpoint_source(str(path))
@@ -319,7 +325,7 @@ def test_compaction_continues_the_running_episodes_exactly(policy, tmp_path):
     """With nothing random after the reset (the geodesic evader, greedy actions), moving the running
     episodes to ever smaller envs must leave every episode's outcome as the full batch plays it:
     the game state, the action delay's ring, a GRU's hidden state and the outcome slots all move."""
-    from pursuit.evaluate import _reseed
+    from pursuit.evaluation.evaluate import _reseed
 
     source = _untrained_gru_source(tmp_path) if policy == "gru" else None
     factory, actor, built = _tiny_eval_env_factory(source, action_delay=2, evader_policy="geodesic")
@@ -339,7 +345,7 @@ def test_compaction_continues_the_running_episodes_exactly(policy, tmp_path):
 def test_every_per_env_buffer_is_declared_for_compaction():
     """A transform buffer whose shape follows the number of sub-envs must be in its
     `per_env_buffers`, or compaction would carry it over unsliced."""
-    from pursuit.builders import make_env
+    from pursuit.training.builders import make_env
 
     factory, _, _ = _tiny_eval_env_factory(action_delay=1, noise_sigma=0.1)
     train_cfg = tiny_training_config()

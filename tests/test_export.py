@@ -13,16 +13,16 @@ ort = pytest.importorskip("onnxruntime", reason="the export extra: pip install -
 pytest.importorskip("onnxscript", reason="the export extra: pip install -e '.[export]'")
 
 from pursuit.config import CONF_DIR as PURSUIT_CONF_DIR  # noqa: E402
-from pursuit.export import export_actor, main  # noqa: E402
+from pursuit.training.export import export_actor, main  # noqa: E402
 
 CONF_DIR = str(PURSUIT_CONF_DIR)
 
 
 def save_untrained_checkpoint(directory: Path, *overrides) -> Path:
     """A checkpoint as pursuit-train writes it, of a freshly initialised policy (no training)."""
-    from pursuit.builders import make_critic, make_env, make_policy, signature
-    from pursuit.checkpoint import save_checkpoint
     from pursuit.config import register_configs
+    from pursuit.training.builders import make_critic, make_env, make_policy, signature
+    from pursuit.training.checkpoint import save_checkpoint
 
     register_configs()
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):

@@ -10,13 +10,13 @@ from test_evaluate import compose_eval  # tests/ is on sys.path (pytest's rootdi
 from test_train_models import N_AGENTS, OBS_DIM, action_spec, model_cfg, obs_td
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pursuit import metrics
 from pursuit.baselines.guidance import make_guidance_policy
 from pursuit.env.config import EnvConfig
 from pursuit.env.layout import PROFILES
-from pursuit.evaluate import evaluate_suite
-from pursuit.models import GuidancePrior, make_actor
-from pursuit.policies import scripted_source
+from pursuit.evaluation import metrics
+from pursuit.evaluation.evaluate import evaluate_suite
+from pursuit.evaluation.policies import scripted_source
+from pursuit.training.models import GuidancePrior, make_actor
 
 ENV = OmegaConf.structured(EnvConfig)
 

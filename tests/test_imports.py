@@ -5,6 +5,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 PACKAGE = Path(__file__).resolve().parent.parent / "pursuit"
 
 
@@ -55,3 +57,60 @@ def test_no_import_circles():
         if module not in state:
             visit(module, [module])
     assert not circles, "import circles: " + "; ".join(" -> ".join(c) for c in circles)
+
+
+# The pipeline, bottom to top: a module may import its own layer and the layers below it, never one
+# above. Root modules other than `pursuit.config` (errors, argument and device helpers, extras)
+# import nothing of the pipeline; `pursuit.config` is the Hydra schema over the env's config.
+LAYERS = {
+    "pursuit": 0, "pursuit.errors": 0, "pursuit.cli_args": 0, "pursuit.devices": 0, "pursuit.extras": 0,
+    "pursuit.world": 1,
+    "pursuit.env": 2, "pursuit.transforms": 2, "pursuit.baselines": 2,
+    "pursuit.config": 3,
+    "pursuit.training": 4,
+    "pursuit.evaluation": 5,  # loads checkpoints through pursuit.training
+    "pursuit.reporting": 6,
+}  # fmt: skip
+# One module per command, named after it; nothing imports a command module.
+COMMANDS = {
+    "pursuit-map": "pursuit.world.map", "pursuit-train": "pursuit.training.train",
+    "pursuit-export": "pursuit.training.export", "pursuit-eval": "pursuit.evaluation.eval",
+    "pursuit-report": "pursuit.reporting.report", "pursuit-render": "pursuit.reporting.render",
+}  # fmt: skip
+
+
+def layer_of(module: str) -> int:
+    parts = module.split(".")
+    for n in range(len(parts), 0, -1):
+        if ".".join(parts[:n]) in LAYERS:
+            return LAYERS[".".join(parts[:n])]
+    raise AssertionError(f"{module} is in no layer of LAYERS")
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    return sorted(f"{m} -> {t}" for m, targets in graph.items() for t in targets
+                  if layer_of(t) > layer_of(m) and t != m.rpartition(".")[0])
+
+
+def test_every_module_has_a_layer_and_imports_only_down_the_pipeline():
+    upward = upward_imports(import_graph())
+    assert not upward, "imports up the pipeline: " + "; ".join(upward)
+
+
+def test_no_module_imports_a_command_module_and_the_scripts_name_them():
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+
+    graph = import_graph()
+    importers = [f"{m} -> {t}" for m, targets in graph.items() for t in targets if t in COMMANDS.values()]
+    assert not importers, "command modules imported: " + "; ".join(importers)
+    scripts = tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["project"]["scripts"]
+    assert {k: v.split(":")[0] for k, v in scripts.items()} == COMMANDS
+
+
+def test_the_layer_check_can_fail():
+    """The check sees an upward import when there is one (hand-made graphs)."""
+    assert upward_imports({"pursuit.world.planner": {"pursuit.env.game"}}) == [
+        "pursuit.world.planner -> pursuit.env.game"]
+    assert upward_imports({"pursuit.training.train": {"pursuit.evaluation.metrics"}})
+    down = {"pursuit.reporting.video": {"pursuit.evaluation.evaluate", "pursuit.world.maps"}}
+    assert not upward_imports(down)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from pursuit.metrics import (
+from pursuit.evaluation.metrics import (
     EPISODE_COLUMNS,
     EpisodeTableError,
     concat_tables,

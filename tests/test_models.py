@@ -9,12 +9,12 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from pursuit.checkpoint import READABLE_FORMATS, load_checkpoint
 from pursuit.config import CONF_DIR, observation_blocks
 from pursuit.env.layout import BLOCKS
-from pursuit.eval_config import Setting
-from pursuit.evaluate import make_eval_env, run_episodes, setting_env_config
-from pursuit.policies import checkpoint_source
+from pursuit.evaluation.config import Setting
+from pursuit.evaluation.evaluate import make_eval_env, run_episodes, setting_env_config
+from pursuit.evaluation.policies import checkpoint_source
+from pursuit.training.checkpoint import READABLE_FORMATS, load_checkpoint
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 MODELS = sorted(MODELS_DIR.rglob("last.pt"))  # the record, and dated sets in subfolders

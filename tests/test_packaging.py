@@ -55,10 +55,10 @@ def test_the_wheel_holds_every_config(installed):
 def test_the_installed_apps_run_from_an_unrelated_directory(installed, tmp_path, app):
     _, site = installed
     if app == "train":
-        code = "from pursuit.train import main; main()"
+        code = "from pursuit.training.train import main; main()"
         args = ["+experiment=tiny", "train.total_frames=128", f"hydra.run.dir={tmp_path / 'run'}"]
     else:
-        code = "import sys; from pursuit.eval_app import main; sys.exit(main())"
+        code = "import sys; from pursuit.evaluation.eval import main; sys.exit(main())"
         args = ["baseline=apf_pn", "suite=main", "episodes=2", "seeds=1", "env.max_steps=50",
                 "env.map=tiny", "tracker.backend=none", f"hydra.run.dir={tmp_path / 'run'}"]
     env = {**os.environ, "PYTHONPATH": str(site), "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}

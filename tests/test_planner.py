@@ -14,9 +14,9 @@ import pytest
 import torch
 from scipy import ndimage
 
-import pursuit.planner as planner_module
-from pursuit.planner import Planner, PlannerInputError
-from pursuit.world import VoxelMap
+import pursuit.world.planner as planner_module
+from pursuit.world.planner import Planner, PlannerInputError
+from pursuit.world.voxel_map import VoxelMap
 
 VOXEL = 6.0
 SQRT3_EDGE = math.sqrt(3) * VOXEL

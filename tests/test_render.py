@@ -13,11 +13,23 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from pursuit.config import CONF_DIR as PURSUIT_CONF_DIR
-from pursuit.curves import CurvesError, moving_average, plot_training_curves, read_run, stage_changes
-from pursuit.render import EpisodeRecord, band_edges, obstacle_faces, plot_trajectory_3d, plot_z_slices
-from pursuit.render_app import main
-from pursuit.render_video import episode_frames, frame_steps, mp4_available
-from pursuit.world import VoxelMap
+from pursuit.reporting.curves import (
+    CurvesError,
+    moving_average,
+    plot_training_curves,
+    read_run,
+    stage_changes,
+)
+from pursuit.reporting.plots import (
+    EpisodeRecord,
+    band_edges,
+    obstacle_faces,
+    plot_trajectory_3d,
+    plot_z_slices,
+)
+from pursuit.reporting.render import main
+from pursuit.reporting.video import episode_frames, frame_steps, mp4_available
+from pursuit.world.voxel_map import VoxelMap
 
 CONF_DIR = str(PURSUIT_CONF_DIR)
 
@@ -154,7 +166,7 @@ def test_render_cli_writes_every_artefact_and_logs_them(tmp_path):
 def test_render_from_a_checkpoint(tmp_path):
     from test_export import save_untrained_checkpoint  # tests/ is on sys.path (pytest's rootdir)
 
-    from pursuit.render_app import render_episode_artifacts
+    from pursuit.reporting.video import render_episode_artifacts
 
     save_untrained_checkpoint(tmp_path / "run", "model.actor_cells=[16]")
     paths = render_episode_artifacts(str(tmp_path / "run"), tmp_path / "out", seed=1, stage=1,
@@ -227,7 +239,7 @@ def test_curves_from_an_offline_wandb_run(tmp_path):
 
 def test_curves_of_a_real_training_iteration(tmp_path):
     """The metric names pursuit-train writes are the ones the curves read."""
-    from pursuit.train import train
+    from pursuit.training.train import train
 
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
         cfg = compose("config", overrides=[
@@ -253,7 +265,7 @@ def test_moving_average_skips_nan():
 
 
 def test_an_mp4_asked_for_without_its_extra_is_said_not_skipped_silently(tmp_path, capsys, monkeypatch):
-    import pursuit.render_video as rv
+    import pursuit.reporting.video as rv
 
     monkeypatch.setattr(rv, "mp4_available", lambda: False)
     out = tmp_path / "render"

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from pursuit import metrics
-from pursuit.report import main, write_report
-from pursuit.report_tables import PAPER_MAIN, marl_eval_json, plot_sweep
+from pursuit.evaluation import metrics
+from pursuit.reporting.report import main, write_report
+from pursuit.reporting.tables import PAPER_MAIN, marl_eval_json, plot_sweep
 
 SUITES = {
     "main": ("none", [None]),
@@ -183,7 +183,7 @@ def test_an_archive_rebuilds_the_same_report_and_refuses_a_name_clash(tmp_path, 
 
 
 def test_a_single_unit_shows_its_interval_not_a_zero_spread():
-    from pursuit.report_tables import _fmt
+    from pursuit.reporting.tables import _fmt
 
     one = {"mean": 0.83, "std": 0.0, "ci_low": 0.78, "ci_high": 0.875, "per_unit": [0.83]}
     assert _fmt(one, 3) == "0.830 [0.780, 0.875]"

@@ -1,4 +1,4 @@
-"""Tests of `pursuit.sensing` against independent references written here: analytic plane
+"""Tests of `pursuit.world.sensing` against independent references written here: analytic plane
 distances, a fine ray march, and brute-force segment-box tests."""
 
 import math
@@ -8,9 +8,9 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pursuit.sensing import Sensing, SensingError
-from pursuit.sensing_lidar import ray_directions
-from pursuit.world import NEIGHBOUR_OFFSETS, VoxelMap
+from pursuit.world.sensing import Sensing, SensingError
+from pursuit.world.sensing_lidar import ray_directions
+from pursuit.world.voxel_map import NEIGHBOUR_OFFSETS, VoxelMap
 
 VS = 6.0
 RANGE = 30.0

@@ -11,8 +11,8 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from pursuit.checkpoint import CheckpointError, load_checkpoint
-from pursuit.train import CONF_DIR, main, train
+from pursuit.training.checkpoint import CheckpointError, load_checkpoint
+from pursuit.training.train import CONF_DIR, main, train
 
 BASELINES = {"ours_lite": 50, "full_obs": 83, "euclidean": 50, "local_no_gate": 50, "ctde_mappo": 50}
 CLI = Path(sys.executable).parent / "pursuit-train"
@@ -97,7 +97,7 @@ def test_bad_input_is_one_line(monkeypatch, capsys, tmp_path, args, expected):
 
 @pytest.mark.parametrize("damage", ["all_occupied", "one_voxel", "tensorboard_missing", "corrupt_resume"])
 def test_bad_maps_extras_and_checkpoints_are_one_line(monkeypatch, capsys, tmp_path, damage):
-    from pursuit.world import VoxelMap
+    from pursuit.world.voxel_map import VoxelMap
 
     args, expected = [], ""
     if damage == "all_occupied":
@@ -219,7 +219,7 @@ def test_an_lr_given_with_resume_takes_effect(tmp_path):
 
 
 def test_gru_actor_trains_and_reloads(tmp_path):
-    from pursuit.builders import policy_from_checkpoint
+    from pursuit.training.builders import policy_from_checkpoint
 
     train(make_cfg("model=gru", "model.gru_hidden=16", "train.minibatch_size=32"), tmp_path)
     payload = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
@@ -227,7 +227,7 @@ def test_gru_actor_trains_and_reloads(tmp_path):
     policy, cfg = policy_from_checkpoint(tmp_path / "checkpoints" / "last.pt")
     assert cfg.model.name == "gru"
     with pytest.raises(CheckpointError):
-        from pursuit.builders import make_env
+        from pursuit.training.builders import make_env
 
         policy_from_checkpoint(tmp_path / "checkpoints" / "last.pt",
                                env=make_env(make_cfg("baseline=full_obs"), 1, training=False))

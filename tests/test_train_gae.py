@@ -11,8 +11,8 @@ from hydra import compose, initialize_config_dir
 from torchrl.collectors import Collector
 from torchrl.objectives import ValueEstimators
 
-from pursuit.builders import make_critic, make_env, make_loss, make_policy
-from pursuit.train import CONF_DIR, SHIFTED_VALID, make_update, train_keys_of
+from pursuit.training.builders import make_critic, make_env, make_loss, make_policy
+from pursuit.training.train import CONF_DIR, SHIFTED_VALID, make_update, train_keys_of
 
 
 def collected_batch(max_steps: int):

@@ -10,9 +10,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pursuit.builders import make_env, make_policy, policy_from_checkpoint
-from pursuit.maps import tiny_map
-from pursuit.train import CONF_DIR, train
+from pursuit.training.builders import make_env, make_policy, policy_from_checkpoint
+from pursuit.training.train import CONF_DIR, train
+from pursuit.world.maps import tiny_map
 
 EPISODES = 64
 

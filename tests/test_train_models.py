@@ -9,7 +9,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 
 from pursuit.config import ModelConfig
-from pursuit.models import HIDDEN, make_actor, make_critic
+from pursuit.training.models import HIDDEN, make_actor, make_critic
 
 N_AGENTS, OBS_DIM, STATE_DIM = 4, 50, 338
 
@@ -114,7 +114,7 @@ def test_guidance_prior_flies_along_guidance_within_the_bounds(form):
     m/s -> (0.28125, 0, 1) of the bounds; g = (0, 1, 0) -> (0, 4, 0) m/s and yaw rate
     clip(2 * pi / 2) = 1; g = 0 -> no command. The action form is untrained (its last layer starts
     at zero) and flies the command itself; the pre_tanh form, zeroed, flies 0.95 of it."""
-    from pursuit.models import GuidancePrior
+    from pursuit.training.models import GuidancePrior
 
     torch.manual_seed(0)
     prior = GuidancePrior(slice(41, 44), (8.0, 4.0, 3.0), yaw_gain=2.0)
@@ -137,7 +137,7 @@ def test_residual_action_form_explores_the_configured_std_on_a_saturated_axis():
     """With the command at full scale on v_z (g straight up) and on yaw, the sampled action's
     std about its mean is model.explore_std in action units there as on every other axis: the
     noise is added after the squash. (The pre_tanh form's std there is ~0.1 of its scale.)"""
-    from pursuit.models import GuidancePrior
+    from pursuit.training.models import GuidancePrior
 
     torch.manual_seed(0)
     prior = GuidancePrior(slice(41, 44), (8.0, 4.0, 3.0), yaw_gain=2.0)
@@ -159,7 +159,7 @@ def test_the_clipped_likelihood_is_the_censored_normal_of_the_executed_action():
     (scipy's norm as the reference); on a saturated axis half the samples sit at the bound."""
     from scipy import stats
 
-    from pursuit.models import ClippedNormal
+    from pursuit.training.models import ClippedNormal
 
     loc = torch.tensor([0.5, 1.0, -2.0, 0.0, 0.93], dtype=torch.float64)
     scale = torch.tensor([0.2, 0.2, 0.2, 0.3, 0.05], dtype=torch.float64)

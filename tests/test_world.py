@@ -16,8 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from pursuit.map_cli import main as map_cli_main
-from pursuit.maps import (
+from pursuit.world.map import main as map_cli_main
+from pursuit.world.maps import (
     DEFAULT_STAGE5_SEED,
     NAMED_MAPS,
     ZERO_SHOT_MAPS,
@@ -27,7 +27,7 @@ from pursuit.maps import (
     tiny_map,
     urban_canyon,
 )
-from pursuit.world import NEIGHBOUR_OFFSETS, MapFormatError, VoxelMap
+from pursuit.world.voxel_map import NEIGHBOUR_OFFSETS, MapFormatError, VoxelMap
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -340,9 +340,9 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path, capsys):
 
 
 def test_console_script_in_a_fresh_process():
-    """Runs as a user would; importing `pursuit.map_cli` first also guards the maps/world import order."""
+    """Runs as a user would; importing `pursuit.world.map` first also guards the maps/world import order."""
     script = Path(sys.executable).parent / "pursuit-map"
-    command = [str(script)] if script.exists() else [sys.executable, "-m", "pursuit.map_cli"]
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "pursuit.world.map"]
     run = dict(capture_output=True, text=True, cwd=REPO, timeout=120)
     ok = subprocess.run([*command, "stats", "tiny_canyon"], **run)
     assert ok.returncode == 0, ok.stderr

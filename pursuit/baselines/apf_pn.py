@@ -26,7 +26,7 @@ from torch import nn
 from pursuit.env.keys import ACTION, OBS
 from pursuit.env.layout import BLOCKS, OBS_DIM
 from pursuit.env.observation import POS_SCALE, VEL_SCALE
-from pursuit.world import NEIGHBOUR_OFFSETS
+from pursuit.world.voxel_map import NEIGHBOUR_OFFSETS
 
 _TEAMMATE_FIELDS = 8  # per teammate: dp (3), dv (3), distance (1), alive (1)
 

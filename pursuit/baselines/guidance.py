@@ -1,7 +1,7 @@
 """GUIDANCE: the residual actor's prior flown alone, a scripted reference (no training).
 
 The learned baselines of ``+experiment=paper_cpu`` are residual actors (``model.guidance_prior``):
-their loc is the guidance-following command of ``pursuit.models.GuidancePrior`` plus the network's
+their loc is the guidance-following command of ``GuidancePrior`` (below) plus the network's
 output. This policy is that command with the network's output at zero, i.e. what an untrained
 residual actor does greedily: fly along the pursuer's own body-frame guidance direction at the
 highest speed the bounds allow and turn toward it. It reads only the OURS-LITE observation's
@@ -18,10 +18,43 @@ from torch import nn
 
 from pursuit.env.keys import ACTION, OBS
 from pursuit.env.layout import masked_slice
-from pursuit.models import GuidancePrior
 
 # The observation profile it reads (the guidance block is in every profile; lite is OURS-LITE's).
 PROFILE = "lite"
+
+
+class GuidancePrior(nn.Module):
+    """The base command of a residual actor (``model.guidance_prior``) in action units.
+
+    Fly along the guidance direction g (body frame, SPEC §5) at the highest speed the body-frame
+    bounds allow, scaled along g so the direction survives saturation, and turn toward g:
+
+        v = s * v_x_max * g,   s = min(1, min_k bound_k / |v_x_max * g_k|)
+        yaw rate = clip(k_psi * atan2(g_y, g_x))
+
+    It reads only the pursuer's own guidance channel, so it adds no communication. Where g is zero
+    (no path) the command is zero. ``command`` is the command; ``forward`` is the earlier
+    ``pre_tanh`` form (``model.prior_form``): the command's atanh at ``saturation`` of full scale
+    added to a TanhNormal's loc, kept so that checkpoints trained with it load unchanged.
+    """
+
+    def __init__(self, guidance: slice, max_speed, yaw_gain: float = 2.0, saturation: float = 0.95):
+        super().__init__()
+        self.guidance = guidance
+        self.register_buffer("bound", torch.as_tensor(max_speed, dtype=torch.float32))
+        self.yaw_gain = float(yaw_gain)
+        self.saturation = float(saturation)
+
+    def command(self, observation: torch.Tensor) -> torch.Tensor:
+        """The guidance-following command [..., 4] in [-1, 1]."""
+        g = observation[..., self.guidance]
+        v = g * self.bound[0]
+        scale = (self.bound / v.abs().clamp_min(1e-6)).amin(-1, keepdim=True).clamp(max=1.0)
+        yaw = (self.yaw_gain * torch.atan2(g[..., 1:2], g[..., 0:1])).clamp(-1.0, 1.0)
+        return torch.cat([v * scale / self.bound, yaw], -1)
+
+    def forward(self, observation: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
+        return loc + torch.atanh(self.command(observation) * self.saturation)
 
 
 class GuidanceFollower(nn.Module):

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from pursuit.errors import PursuitError
+
 # SPEC §7: evader speed (m/s), capture radius (m), visibility gate tau (None = no gate).
 STAGES: dict[int, tuple[float, float, float | None]] = {
     1: (6.0, 12.0, None),
@@ -120,7 +122,7 @@ class EnvConfig:
         )
 
 
-class EnvConfigError(ValueError):
+class EnvConfigError(PursuitError):
     """An env setting that cannot be used; the message names the key and what is allowed."""
 
 

@@ -29,7 +29,7 @@ def _slide_masks(device: torch.device) -> torch.Tensor:
 @functools.lru_cache(maxsize=8)
 def _stay_or_step(device: torch.device) -> torch.Tensor:
     """[27, 3]: no move, then the 26 neighbour offsets."""
-    from pursuit.world import NEIGHBOUR_OFFSETS
+    from pursuit.world.voxel_map import NEIGHBOUR_OFFSETS
 
     return torch.cat((torch.zeros(1, 3, dtype=torch.long), NEIGHBOUR_OFFSETS)).to(device)
 

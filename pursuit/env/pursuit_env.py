@@ -73,7 +73,7 @@ class PursuitEnv(EnvBase):
         self.num_envs = num_envs
         self.n_agents = cfg.num_pursuers
         if voxel_map is None:
-            from pursuit.maps import load_map
+            from pursuit.world.maps import load_map
 
             voxel_map = load_map(cfg.map)
         self.voxel_map = voxel_map
@@ -85,11 +85,11 @@ class PursuitEnv(EnvBase):
             raise EnvConfigError(f"map {voxel_map.meta.get('name', cfg.map)} {problem}; use a larger or "
                                  f"emptier map (pursuit-map preview shows one)")
         if planner is None:
-            from pursuit.planner import Planner
+            from pursuit.world.planner import Planner
 
             planner = Planner(voxel_map, device=self.device)
         if sensing is None:
-            from pursuit.sensing import Sensing
+            from pursuit.world.sensing import Sensing
 
             sensing = Sensing(
                 voxel_map,
@@ -133,7 +133,7 @@ class PursuitEnv(EnvBase):
 
     def set_sub_env_params(self, **values) -> None:
         """Per-sub-env evader speed and/or yaw-rate cap (float [num_envs] each; None restores the
-        config's): the settings of a sweep share one batch this way (`pursuit.evaluate`, packing).
+        config's): the settings of a sweep share one batch this way (`pursuit.evaluation.evaluate`, packing).
         Kept across `set_stage`; not part of :meth:`episode_state`."""
         for name, value in values.items():
             shape = None if value is None else tuple(torch.as_tensor(value).shape)

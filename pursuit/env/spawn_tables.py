@@ -9,10 +9,10 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from pursuit import cache as table_cache
 from pursuit.env import frontier
 from pursuit.env.config import EnvConfig
 from pursuit.env.tables import MapTables
+from pursuit.world import cache as table_cache
 
 
 def team_formation(tables: MapTables, spacing: float, n: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -22,8 +22,8 @@ import math
 import torch
 import torch.nn.functional as F
 
-from pursuit import cache as table_cache
-from pursuit.world import VoxelMap
+from pursuit.world import cache as table_cache
+from pursuit.world.voxel_map import VoxelMap
 
 WORD_BITS = 64
 

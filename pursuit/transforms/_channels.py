@@ -18,18 +18,20 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs.transforms import Compose, Transform, TransformedEnv
 
-# The transforms name the env keys by these aliases (re-exported by pursuit.transforms).
 from pursuit.env.keys import ACTION as ACTION_KEY  # noqa: F401
 from pursuit.env.keys import EXPLORED as EXPLORED_KEY  # noqa: F401
 from pursuit.env.keys import OBS as OBS_KEY
 from pursuit.env.layout import OBS_DIM
+
+# The transforms name the env keys by these aliases (re-exported by pursuit.transforms).
+from pursuit.errors import PursuitError
 
 RESET_KEY = "_reset"
 PARTIAL_STEP_KEY = "_step"
 FULL_CHANNELS: tuple[int, ...] = tuple(range(OBS_DIM))
 
 
-class TransformConfigError(ValueError):
+class TransformConfigError(PursuitError):
     """A pursuit transform was given a bad setting or placed where it cannot work."""
 
 

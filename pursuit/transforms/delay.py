@@ -47,7 +47,7 @@ class ActionDelay(Transform):
 
     def set_sub_env_delay(self, delay_rows: torch.Tensor | None) -> None:
         """Give each sub-env its own delay (long [E], each in 0..`steps`; None: `steps` for all), so
-        the settings of a delay sweep share one batch (`pursuit.evaluate`, packing). The ring keeps
+        the settings of a delay sweep share one batch (`pursuit.evaluation.evaluate`, packing). The ring keeps
         `steps` actions for every sub-env; a sub-env with delay d reads the one chosen d steps ago."""
         if delay_rows is not None:
             delay_rows = torch.as_tensor(delay_rows)

@@ -147,7 +147,7 @@ class ObservationNoise(ChannelTransform):
 
     def set_sub_env_sigma(self, sigma_rows: torch.Tensor | None) -> None:
         """Give each sub-env its own sigma (float [E], each in [0, `sigma`]; None: `sigma` for all), so the
-        settings of a noise sweep share one batch (`pursuit.evaluate`, packing). A row at 0 is
+        settings of a noise sweep share one batch (`pursuit.evaluation.evaluate`, packing). A row at 0 is
         left exactly as it came."""
         if sigma_rows is not None:
             sigma_rows = torch.as_tensor(sigma_rows, dtype=torch.float32)

@@ -1,0 +1,130 @@
+"""The `pursuit-eval` Hydra app: turns conf/eval.yaml into a `PolicySource`, a suite and a tracker.
+
+Kept apart from `pursuit.evaluation.evaluate` (the batched evaluation itself, usable from Python
+without Hydra).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from pursuit.cli_args import OutputError, os_error_line, print_error
+from pursuit.config import CONF_DIR
+from pursuit.devices import resolve_device
+from pursuit.errors import PursuitError
+from pursuit.evaluation.config import SUITES, EvalConfigError, register_configs
+from pursuit.evaluation.evaluate import evaluate_suite
+from pursuit.evaluation.policies import PolicySource, checkpoint_source, scripted_source
+from pursuit.evaluation.tracker import Tracker
+
+
+def _source(cfg) -> PolicySource:
+    baseline = cfg.baseline.name
+    if cfg.checkpoint and baseline:
+        raise EvalConfigError("give checkpoint=PATH or baseline=NAME, not both")
+    if cfg.checkpoint:
+        return checkpoint_source(cfg.checkpoint, cfg.device)
+    if baseline:
+        return scripted_source(str(baseline))
+    raise EvalConfigError("nothing to evaluate: give checkpoint=PATH or baseline=apf_pn")
+
+
+def run(cfg, run_dir: Path) -> dict:
+    from pursuit.env.config import first_non_finite
+
+    bad = first_non_finite(cfg)
+    if bad is not None:  # before anything runs: NaN passes every range check it should fail
+        raise EvalConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
+    resolve_device(cfg.device)
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    source = _source(cfg)
+    if cfg.method:
+        source.method = str(cfg.method)
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    tracker = Tracker(
+        cfg.tracker, run_dir, f"eval-{source.method}-{cfg.suite.name}", plain, group=source.method
+    )
+    try:
+        return evaluate_suite(
+            source, cfg.suite, run_dir, episodes=cfg.episodes, seeds=cfg.seeds,
+            env_overrides=OmegaConf.to_container(cfg.env), deterministic=cfg.deterministic,
+            device=cfg.device, seed_offset=cfg.seed_offset, tracker=tracker, compact=cfg.compact,
+            pack=cfg.pack,
+            stats={"n_boot": cfg.stats.n_boot, "confidence": cfg.stats.confidence, "ci": cfg.stats.ci,
+                   "ddof": cfg.stats.std_ddof, "rng_seed": cfg.stats.rng_seed},
+        )  # fmt: skip
+    finally:
+        tracker.close()
+
+
+def _precheck(argv: list[str]) -> None:
+    """Errors Hydra would report as a multi-line trace, caught here as one line."""
+    for arg in argv:
+        if arg.startswith("baseline="):
+            for name in arg.split("=", 1)[1].split(","):
+                scripted_source(name)  # raises for a trained baseline
+        if arg.startswith("suite="):
+            names = arg.split("=", 1)[1].split(",")
+            known = sorted(p.stem for p in (CONF_DIR / "suite").glob("*.yaml")) or list(SUITES)
+            for name in names:
+                if name not in known:
+                    raise EvalConfigError(f"unknown suite {name!r}; use one of {', '.join(known)}")
+
+
+def run_app(argv: list[str]) -> int:
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        _precheck(argv)
+    except EvalConfigError as err:
+        return print_error("pursuit-eval", err)
+    register_configs()
+
+    @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="eval")
+    def app(cfg: DictConfig) -> None:
+        try:  # caught here, or Hydra logs a second "Error executing job" line
+            run(cfg, Path(HydraConfig.get().runtime.output_dir))
+        except PursuitError as err:
+            sys.exit(print_error("pursuit-eval", err))
+        except OSError as err:
+            sys.exit(print_error("pursuit-eval", OutputError(os_error_line(err))))
+
+    # Hydra prints its own errors over several lines and exits 1; with full errors it re-raises them,
+    # and every bad input becomes one line with exit code 2.
+    old_argv, old_full = sys.argv, os.environ.get("HYDRA_FULL_ERROR")
+    sys.argv = [old_argv[0] if old_argv else "pursuit-eval", *argv]
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        app()
+    except (HydraException, OmegaConfBaseException, PursuitError) as err:
+        return print_error("pursuit-eval", err)
+    except OSError as err:  # Hydra's own output folder, before the job runs
+        return print_error("pursuit-eval", OutputError(os_error_line(err)))
+    except SystemExit as exit_:
+        return int(exit_.code or 0)
+    finally:
+        sys.argv = old_argv
+        if old_full is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = old_full
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point (`pursuit-eval`): Hydra app over conf/eval.yaml; bad input prints one
+    line and exits 2."""
+    return run_app(sys.argv[1:] if argv is None else argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,268 @@
+"""Per-episode evaluation tables and their per-setting statistics (SPEC §9).
+
+An episode table is a dict of equal-length numpy columns (`EPISODE_COLUMNS`), one row per episode.
+`summarise` turns the rows of one setting into the paper's form: a rate (or mean) per seed, then the
+mean and the standard deviation of those per-seed values across seeds, plus a 95 % percentile
+bootstrap confidence interval of the same mean-over-seeds statistic.
+
+Project choices (documented in docs/evaluation.md):
+- the std over seeds is the population std (`ddof=0`, numpy's default, what `np.std(per_seed)` in a
+  paper's script gives); `ddof=1` is one argument away;
+- the bootstrap is stratified by seed (rliable's scheme: episodes are resampled within each seed, so
+  each replicate keeps every seed's episode count); `ci="hierarchical"` also resamples the seeds,
+  which is the honest choice when the seeds are training runs rather than evaluation seeds;
+- time to capture is averaged over successful episodes only (NaN for a seed with none).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from pursuit.errors import PursuitError
+
+RATE_METRICS = ("success", "clean_success", "collision", "timeout")
+MEAN_METRICS = ("steps", "return")
+CONDITIONAL_METRICS = ("time_to_capture",)  # averaged over successful episodes only
+METRICS = RATE_METRICS + MEAN_METRICS + CONDITIONAL_METRICS
+
+_STR_COLUMNS = ("method", "suite", "setting", "value", "outcome")
+_INT_COLUMNS = ("seed", "episode", "steps")
+_BOOL_COLUMNS = RATE_METRICS
+_FLOAT_COLUMNS = ("return", "time_to_capture")
+EPISODE_COLUMNS = (
+    "method", "suite", "setting", "value", "seed", "episode", "outcome",
+    "success", "clean_success", "collision", "timeout", "steps", "return", "time_to_capture",
+)  # fmt: skip
+
+EpisodeTable = dict[str, np.ndarray]
+
+
+class EpisodeTableError(PursuitError):
+    """An episode table is malformed (missing column, ragged lengths, unreadable file)."""
+
+
+def make_table(columns: Mapping[str, Iterable]) -> EpisodeTable:
+    """Validate and type the columns of an episode table; extra columns are kept as given."""
+    missing = [c for c in EPISODE_COLUMNS if c not in columns]
+    if missing:
+        raise EpisodeTableError(f"episode table lacks column(s) {missing}; expected {list(EPISODE_COLUMNS)}")
+    table: EpisodeTable = {}
+    for name, values in columns.items():
+        arr = np.asarray(values)
+        if name in _STR_COLUMNS:
+            arr = arr.astype(str)
+        elif name in _INT_COLUMNS:
+            arr = arr.astype(np.int64)
+        elif name in _BOOL_COLUMNS:
+            arr = arr.astype(bool)
+        elif name in _FLOAT_COLUMNS:
+            arr = arr.astype(np.float64)
+        table[name] = arr.reshape(-1)
+    lengths = {len(v) for v in table.values()}
+    if len(lengths) > 1:
+        raise EpisodeTableError(f"episode table columns have different lengths {sorted(lengths)}")
+    return table
+
+
+def num_rows(table: EpisodeTable) -> int:
+    return len(table["seed"])
+
+
+def concat_tables(tables: Iterable[EpisodeTable]) -> EpisodeTable:
+    tables = list(tables)
+    if not tables:
+        raise EpisodeTableError("no episode tables to concatenate")
+    keys = [k for k in tables[0] if all(k in t for t in tables)]
+    return make_table({k: np.concatenate([t[k] for t in tables]) for k in keys})
+
+
+def select(table: EpisodeTable, mask: np.ndarray) -> EpisodeTable:
+    return {k: v[mask] for k, v in table.items()}
+
+
+def write_csv(table: EpisodeTable, path: str | Path) -> None:
+    """Write atomically (temp file + rename), so an interrupted run never leaves half a table."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    columns = list(EPISODE_COLUMNS) + [k for k in table if k not in EPISODE_COLUMNS]
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        cells = []
+        for c in columns:
+            col = table[c]
+            if col.dtype == bool:
+                cells.append(col.astype(np.int64).tolist())
+            elif col.dtype.kind == "f":
+                cells.append(["" if math.isnan(x) else repr(float(x)) for x in col.tolist()])
+            else:
+                cells.append(col.tolist())
+        writer.writerows(zip(*cells))
+    tmp.replace(path)
+
+
+def read_csv(path: str | Path) -> EpisodeTable:
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as err:
+        raise EpisodeTableError(f"cannot read episode table {path}: {err.strerror}") from None
+    if not rows:
+        raise EpisodeTableError(f"episode table {path} is empty (no header)")
+    header, body = rows[0], rows[1:]
+    columns: dict[str, list] = {h: [r[i] for r in body] for i, h in enumerate(header)}
+    for name in _FLOAT_COLUMNS:
+        if name in columns:
+            columns[name] = [float(x) if x != "" else math.nan for x in columns[name]]
+    for name in _INT_COLUMNS + _BOOL_COLUMNS:
+        if name in columns:
+            columns[name] = [int(x) for x in columns[name]]
+    try:
+        return make_table(columns)
+    except EpisodeTableError as err:
+        raise EpisodeTableError(f"{path}: {err}") from None
+
+
+def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.maximum(den, 1), np.nan)
+
+
+def _nanmean(a: np.ndarray, axis: int) -> np.ndarray:
+    valid = ~np.isnan(a)
+    return _ratio(np.where(valid, a, 0.0).sum(axis=axis), valid.sum(axis=axis))
+
+
+def _per_unit_stat(metric: str, values: np.ndarray, success: np.ndarray) -> np.ndarray:
+    """The metric of one unit over the last axis (episodes); works on [..., n] resamples."""
+    if metric in CONDITIONAL_METRICS:
+        hit = success & ~np.isnan(values)
+        return _ratio(np.where(hit, values, 0.0).sum(axis=-1), hit.sum(axis=-1))
+    return values.astype(np.float64).mean(axis=-1)
+
+
+def _finite_or_none(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def summarise(
+    table: EpisodeTable,
+    *,
+    unit: str = "seed",
+    n_boot: int = 2000,
+    confidence: float = 0.95,
+    rng_seed: int = 0,
+    ddof: int = 0,
+    ci: str = "stratified",
+) -> dict:
+    """Statistics of one setting: per metric, per-unit values, their mean and std, and a bootstrap CI.
+
+    `unit` names the column whose values are the "seeds" of the paper's mean ± std.
+    """
+    if ci not in ("stratified", "hierarchical"):
+        raise ValueError(f"ci must be 'stratified' or 'hierarchical', got {ci!r}")
+    if num_rows(table) == 0:
+        raise EpisodeTableError("cannot summarise an empty episode table")
+    units = np.unique(table[unit])
+    rng = np.random.default_rng(rng_seed)
+    # One set of episode resamples per unit, shared by all metrics so that the CIs are coherent.
+    groups = [np.flatnonzero(table[unit] == u) for u in units]
+    resamples = [g[rng.integers(0, len(g), size=(n_boot, len(g)))] for g in groups]
+    unit_draws = rng.integers(0, len(units), size=(n_boot, len(units)))
+    alpha = (1.0 - confidence) / 2.0
+    success = table["success"]
+    metrics = {}
+    for metric in METRICS:
+        values = table[metric]
+        per_unit = np.array([_per_unit_stat(metric, values[g], success[g]) for g in groups])
+        boot = np.stack([_per_unit_stat(metric, values[r], success[r]) for r in resamples], axis=1)  # [B, U]
+        if ci == "hierarchical":
+            boot = np.take_along_axis(boot, unit_draws, axis=1)
+        replicates = _nanmean(boot, axis=1)
+        replicates = replicates[~np.isnan(replicates)]
+        finite = per_unit[~np.isnan(per_unit)]
+        mean = float(finite.mean()) if finite.size else math.nan
+        std = float(finite.std(ddof=ddof)) if finite.size > ddof else math.nan
+        low, high = np.quantile(replicates, [alpha, 1.0 - alpha]) if replicates.size else (math.nan,) * 2
+        metrics[metric] = {
+            "mean": _finite_or_none(mean),
+            "std": _finite_or_none(std),
+            "ci_low": _finite_or_none(float(low)),
+            "ci_high": _finite_or_none(float(high)),
+            "per_unit": [_finite_or_none(float(x)) for x in per_unit],
+        }
+    return {
+        "episodes": int(num_rows(table)),
+        "unit": unit,
+        "units": [u.item() if hasattr(u, "item") else u for u in units],
+        "confidence": confidence,
+        "ci_method": ci,
+        "n_boot": n_boot,
+        "std_ddof": ddof,
+        "metrics": metrics,
+    }
+
+
+def summarise_by(table: EpisodeTable, key: str = "setting", **kwargs) -> dict[str, dict]:
+    """`summarise` for each distinct value of `key`, in first-appearance order."""
+    order = list(dict.fromkeys(table[key].tolist()))
+    return {k: summarise(select(table, table[key] == k), **kwargs) for k in order}
+
+
+def paired_difference(
+    table: EpisodeTable,
+    reference: EpisodeTable,
+    metric: str = "success",
+    *,
+    n_boot: int = 2000,
+    confidence: float = 0.95,
+    rng_seed: int = 0,
+) -> dict:
+    """``metric`` of ``table`` minus that of ``reference`` on the same spawns (SPEC §9, paired).
+
+    Rows are matched on (setting, seed, episode): the same evaluation seed and episode index start
+    from the same spawn whatever the policy. The difference is the mean over the matched episodes of
+    the per-episode difference; the CI is a percentile bootstrap over matched pairs, stratified by
+    evaluation seed, so both sides of a pair are always drawn together (a paired CI is narrower
+    than the difference of two independent CIs whenever the two policies agree on hard spawns).
+    Unmatched rows are ignored and counted."""
+    if metric not in RATE_METRICS + MEAN_METRICS:
+        raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
+
+    def keyed(t):
+        return {(str(s), int(seed), int(ep)): float(v)
+                for s, seed, ep, v in zip(t["setting"], t["seed"], t["episode"], t[metric])}
+
+    a, b = keyed(table), keyed(reference)
+    keys = sorted(set(a) & set(b))
+    if not keys:
+        raise EpisodeTableError(
+            "the two tables share no (setting, seed, episode); evaluate both on the same seeds"
+        )
+    diff = np.array([a[k] - b[k] for k in keys])
+    seeds = np.array([k[1] for k in keys])
+    rng = np.random.default_rng(rng_seed)
+    groups = [np.flatnonzero(seeds == s) for s in np.unique(seeds)]
+    boot = np.zeros(n_boot)
+    for g in groups:
+        boot += diff[g[rng.integers(0, len(g), size=(n_boot, len(g)))]].sum(axis=1)
+    boot /= len(diff)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(boot, [alpha, 1.0 - alpha])
+    return {
+        "metric": metric,
+        "mean": float(diff.mean()),
+        "ci_low": float(low),
+        "ci_high": float(high),
+        "pairs": len(keys),
+        "unmatched": len(a) + len(b) - 2 * len(keys),
+        "table_mean": float(np.mean([a[k] for k in keys])),
+        "reference_mean": float(np.mean([b[k] for k in keys])),
+    }

@@ -1,0 +1,3 @@
+"""Reporting: `report` is the `pursuit-report` command, `render` the `pursuit-render` command; the
+report's tables (`tables`) and media (`media`), training curves (`curves`), episode plots (`plots`)
+and videos (`video`). Reads what training and evaluation wrote. Import from the modules."""

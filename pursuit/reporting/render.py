@@ -1,0 +1,133 @@
+"""`pursuit-render`: play one episode of a policy and write its 3D plot, Z-slice view and video.
+
+    pursuit-render baseline=apf_pn map=tiny seed=3 stage=1
+    pursuit-render checkpoint=outputs/train/ours_lite_s0/<time>/checkpoints/last.pt map=stage5 seed=0
+    pursuit-render checkpoint=RUN_DIR out=figures/episode video=[gif] env.max_steps=600
+
+Arguments are `key=value` pairs over `RenderAppConfig` (the same spelling as `pursuit-eval`:
+`checkpoint=`, `baseline=`, `env.<key>=`, `tracker.backend=`). The policy is built the way
+`pursuit-eval` builds it (`pursuit.evaluation.policies.checkpoint_source` / `scripted_source`), in its own
+evaluation env (no gate). Outputs go to `out` (default `outputs/render/<method>_<map>_s<seed>/<time>`)
+and, unless `tracker.backend=none`, to the tracker (wandb offline by default).
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from pursuit.cli_args import parse_key_values, run_cli
+from pursuit.errors import PursuitError
+from pursuit.evaluation.config import EnvOverrides, TrackerConfig
+from pursuit.reporting.video import render_episode_artifacts
+
+PROG = "pursuit-render"
+
+
+@dataclass
+class RenderAppConfig:
+    checkpoint: str | None = None  # a training checkpoint file or run dir; or give `baseline`
+    baseline: str | None = None  # a scripted policy: apf_pn | guidance | random
+    map: str | None = None  # None: the policy's own env map (stage5 for a scripted baseline)
+    seed: int = 0  # the env seed of the episode
+    stage: int = 5  # curriculum stage: evader speed and capture radius (SPEC §7)
+    deterministic: bool = True  # the policy's distribution mode; false samples actions
+    device: str = "cpu"
+    out: str | None = None  # output dir
+    video: list[str] = field(default_factory=lambda: ["gif", "mp4"])  # mp4 needs imageio-ffmpeg
+    fps: int = 10
+    max_frames: int = 120  # frames of the video, spread evenly over the episode
+    env: EnvOverrides = field(default_factory=EnvOverrides)  # env.max_steps=600 etc. win last
+    tracker: TrackerConfig = field(default_factory=lambda: TrackerConfig(job_type="render"))
+
+
+class RenderAppError(PursuitError):
+    """Bad `pursuit-render` input; the message names the key and the fix."""
+
+
+def parse_args(argv: list[str]):
+    cfg = parse_key_values(RenderAppConfig, argv, RenderAppError, "baseline=apf_pn map=tiny seed=0")
+    if bool(cfg.checkpoint) == bool(cfg.baseline):
+        raise RenderAppError("give checkpoint=PATH or baseline=apf_pn (exactly one)")
+    if cfg.max_frames < 2 or cfg.fps < 1:
+        raise RenderAppError(f"max_frames must be >= 2 and fps >= 1, got {cfg.max_frames} and {cfg.fps}")
+    from pursuit.devices import resolve_device
+
+    resolve_device(cfg.device)
+    return cfg
+
+
+def _source(cfg):
+    from pursuit.evaluation.policies import checkpoint_source, scripted_source
+
+    if cfg.checkpoint:
+        return checkpoint_source(cfg.checkpoint, cfg.device)
+    return scripted_source(str(cfg.baseline))
+
+
+def default_out_dir(method: str, map_name: str, seed: int) -> Path:
+    safe_map = re.sub(r"[^\w.-]", "_", Path(map_name).stem if map_name.endswith(".npz") else map_name)
+    return Path("outputs") / "render" / f"{method}_{safe_map}_s{seed}" / time.strftime("%Y-%m-%d_%H-%M-%S")
+
+
+def log_to_tracker(tracker, paths: dict) -> None:
+    """Images and the video into the run's tracker (csv keeps only the files themselves)."""
+    if tracker.logger is None:
+        return
+    images = {k: p for k, p in paths.items() if k in ("trajectory_3d", "z_slices")}
+    if tracker.backend == "wandb":
+        import wandb
+
+        payload = {f"render/{k}": wandb.Image(str(p)) for k, p in images.items()}
+        if "gif" in paths:
+            payload["render/episode"] = wandb.Video(str(paths["gif"]), format="gif")
+        tracker.logger.experiment.log(payload)
+    elif tracker.backend == "tensorboard":
+        import imageio.v3 as iio
+
+        for k, p in images.items():
+            tracker.logger.experiment.add_image(f"render/{k}", iio.imread(p)[..., :3], dataformats="HWC")
+
+
+def run(cfg) -> dict:
+    import torch
+
+    from pursuit.evaluation.tracker import Tracker
+
+    # One intra-op thread, as the other apps: one episode is many small ops (PursuitEnv's warning).
+    torch.set_num_threads(1)
+    source = _source(cfg)
+    map_name = cfg.map or str(source.env_config.map)
+    out = Path(cfg.out) if cfg.out else default_out_dir(source.method, map_name, int(cfg.seed))
+    out.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, out / "render_config.yaml", resolve=True)
+    paths = render_episode_artifacts(
+        source, out, map_name=cfg.map, seed=int(cfg.seed), stage=int(cfg.stage),
+        env_overrides=OmegaConf.to_container(cfg.env), deterministic=bool(cfg.deterministic),
+        device=cfg.device, video=tuple(cfg.video), fps=int(cfg.fps), max_frames=int(cfg.max_frames),
+    )  # fmt: skip
+    tracker = Tracker(cfg.tracker, out, f"render-{source.method}-{map_name}-s{cfg.seed}",
+                      OmegaConf.to_container(cfg, resolve=True), group=source.method)
+    try:
+        log_to_tracker(tracker, paths)
+    finally:
+        tracker.close()
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    # Bad input here: RenderAppError, EvalConfigError, CheckpointError, EnvConfigError, ...
+    def body(args: list[str]) -> str:
+        paths = run(parse_args(args))
+        return "wrote " + ", ".join(str(p) for p in paths.values())
+
+    return run_cli(PROG, __doc__, argv, body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

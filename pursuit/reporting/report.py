@@ -1,0 +1,252 @@
+"""`pursuit-report RUNS...`: gather `pursuit-eval` outputs into the paper's tables and figures (SPEC §9).
+
+    pursuit-report outputs/eval/main/2026-01-01_12-00-00 multirun/eval/2026-01-02_09-00-00 --out report
+
+RUNS are evaluation run dirs or any dirs above them (a Hydra multirun dir): every folder holding an
+`eval_meta.json` is a run. Writes, in --out:
+
+    report.md          main table beside the paper's, one table + plot per sweep, zero-shot by density
+    <suite>.png        success and collision against the perturbation, a line per method, CI bands
+    summary.json       the recomputed per-(suite, method, setting) summaries
+    marl_eval.json     the raw per-episode data in InstaDeep marl-eval's format
+
+`--archive DIR` also copies each run's episode tables and summaries to DIR (results/ holds the
+project's results of record this way).
+
+Seeds, project choice: when a (suite, method) has one run, its evaluation seeds are the units of
+mean ± std; when it has several runs (training seeds of one baseline), each run is one unit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pursuit.cli_args import os_error_line
+from pursuit.errors import PursuitError
+from pursuit.evaluation import metrics
+from pursuit.evaluation.config import SUITES
+from pursuit.reporting.tables import (
+    SWEEP_LABELS,
+    display_name,
+    main_table,
+    marl_eval_json,
+    plot_sweep,
+    sweep_series,
+    sweep_table,
+    zeroshot_table,
+)
+
+
+class ReportError(PursuitError):
+    """Nothing usable to report on; the message names the path and the fix."""
+
+
+@dataclass
+class Run:
+    path: Path
+    meta: dict
+    tables: dict[str, metrics.EpisodeTable] = field(default_factory=dict)  # complete settings only
+
+
+def find_runs(paths) -> list[Run]:
+    runs = []
+    for root in map(Path, paths):
+        if not root.exists():
+            raise ReportError(f"{root} does not exist; pass evaluation run dirs or a multirun dir")
+        for meta_file in sorted(root.rglob("eval_meta.json")):
+            run = Run(meta_file.parent, json.loads(meta_file.read_text()))
+            for name in run.meta["settings"]:
+                table_file = run.path / "settings" / name / "episodes.csv"
+                if table_file.is_file():
+                    run.tables[name] = metrics.read_csv(table_file)
+            if run.tables:
+                runs.append(run)
+    if not runs:
+        raise ReportError(
+            f"no finished evaluation under {', '.join(map(str, paths))}; run pursuit-eval first"
+        )
+    return runs
+
+
+def gather(runs: list[Run], **stats) -> dict[str, dict[str, dict]]:
+    """suite -> method -> {"settings", "values", "table", "summaries", "unit", "runs"}."""
+    grouped: dict[tuple[str, str], list[Run]] = {}
+    for run in runs:
+        grouped.setdefault((run.meta["suite"], run.meta["method"]), []).append(run)
+    out: dict[str, dict[str, dict]] = {}
+    for (suite, method), group in grouped.items():
+        settings = list(dict.fromkeys(s for r in group for s in r.meta["settings"]))
+        tables = []
+        for i, run in enumerate(group):
+            for table in run.tables.values():
+                t = dict(table)
+                t["unit"] = (
+                    np.array([f"run{i}"] * len(t["seed"])) if len(group) > 1 else t["seed"].astype(str)
+                )
+                tables.append(metrics.make_table(t))
+        table = metrics.concat_tables(tables)
+        present = [s for s in settings if s in set(table["setting"].tolist())]
+        summaries = metrics.summarise_by(table, "setting", unit="unit", **stats)
+        values = {s: table["value"][table["setting"] == s][0] for s in present}
+        out.setdefault(suite, {})[method] = {
+            "settings": present, "values": values, "table": table, "runs": [str(r.path) for r in group],
+            "summaries": {s: summaries[s] for s in present}, "unit": "run" if len(group) > 1 else "seed",
+            "frames": [r.meta.get("source", {}).get("frames") for r in group],
+        }  # fmt: skip
+    return out
+
+
+def archive_runs(runs: list[Run], dest: str | Path) -> list[Path]:
+    """Copy what a report reads of each run (eval_meta.json, the summaries, each finished setting's
+    episodes.csv) to ``dest/<method>_<suite>[_s<train seed>]``: a few hundred KB per sweep, enough to
+    rebuild the report anywhere (`pursuit-report DEST`). An existing folder of that name is replaced."""
+    import shutil
+
+    dest = Path(dest)
+    written = []
+    for run in runs:
+        seed = run.meta.get("source", {}).get("train_seed")
+        name = f"{run.meta['method']}_{run.meta['suite']}" + ("" if seed is None else f"_s{seed}")
+        target = dest / name
+        if target in written:
+            raise ReportError(f"two runs would be archived as {target}; archive them in two calls")
+        tmp = target.with_name(target.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        files = ["eval_meta.json", "summary.json"] + [
+            f"settings/{s}/{f}" for s in run.tables for f in ("episodes.csv", "summary.json")
+        ]
+        for rel in files:
+            if (run.path / rel).is_file():
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(run.path / rel, tmp / rel)
+        shutil.rmtree(target, ignore_errors=True)
+        tmp.replace(target)
+        written.append(target)
+    return written
+
+
+@dataclass
+class Report:
+    markdown: Path
+    plots: dict[str, Path]
+    series: dict[str, dict]
+    marl_eval: Path
+
+
+def write_report(
+    paths, out_dir, *, n_boot: int = 2000, ci: str = "stratified", tracker: str = "none",
+    episodes: dict | None = None,
+) -> Report:
+    """`episodes`: None renders no episode; else keyword arguments of
+    `report_media.episodes_section` (e.g. {"map_name": "stage5"}) for one episode per method."""
+    from pursuit.reporting import media as report_media
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    runs = find_runs(paths)
+    results = gather(runs, n_boot=n_boot, ci=ci)
+    md = [
+        "# pursuit evaluation report",
+        "",
+        "Mean ± std over units (evaluation seeds, or training runs when a method has several); "
+        "95 % bootstrap CIs below each table. Generated by `pursuit-report`.",
+        "",
+    ]
+    if "main" in results:
+        stages = sorted({r.meta.get("stage", 5) for r in runs if r.meta.get("suite") == "main"})
+        if stages == [5]:
+            md += ["## Main benchmark (Stage 5)", ""]
+        else:
+            md += [f"## Main benchmark (stage {', '.join(map(str, stages))})", "",
+                   "Not the paper's Stage-5 game: the paper's rows are for reference only.", ""]
+        md += [*main_table(results), ""]
+    plots, all_series = {}, {}
+    sweeps = SUITES[1:]  # the protocol's order after main
+    for suite in [s for s in sweeps if s in results] + sorted(
+        s for s in results if s not in SUITES
+    ):
+        by_method = results[suite]
+        all_series[suite] = sweep_series(by_method)
+        fig = plot_sweep(suite, all_series[suite], SWEEP_LABELS.get(suite, "setting"))
+        plots[suite] = out_dir / f"{suite}.png"
+        fig.savefig(plots[suite], dpi=110)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        title = "Zero-shot transfer by map density" if suite == "zeroshot" else f"Sweep: {suite}"
+        md += [f"## {title}", "", f"![{suite}]({plots[suite].name})", ""]
+        md += zeroshot_table(by_method) if suite == "zeroshot" else sweep_table(by_method)
+        md.append("")
+    md += report_media.curves_section(runs, out_dir, display_name)
+    if episodes is not None:
+        md += report_media.episodes_section(runs, out_dir, display_name, **episodes)
+    md += ["## Runs", ""] + [
+        f"- {suite} / {display_name(m)}: {', '.join(e['runs'])}"
+        for suite, bm in results.items()
+        for m, e in bm.items()
+    ]
+    markdown = out_dir / "report.md"
+    markdown.write_text("\n".join(md) + "\n")
+    summaries = {s: {m: e["summaries"] for m, e in bm.items()} for s, bm in results.items()}
+    (out_dir / "summary.json").write_text(json.dumps(summaries, indent=2, allow_nan=False) + "\n")
+    marl = out_dir / "marl_eval.json"
+    marl.write_text(json.dumps(marl_eval_json(results), allow_nan=False) + "\n")
+    if tracker == "wandb":
+        _log_to_wandb(out_dir, markdown, plots)
+    return Report(markdown, plots, all_series, marl)
+
+
+def _log_to_wandb(out_dir: Path, markdown: Path, plots: dict[str, Path]) -> None:
+    import wandb
+
+    run = wandb.init(project="pursuit", job_type="report", mode="offline", dir=str(out_dir))
+    run.log({f"report/{s}": wandb.Image(str(p)) for s, p in plots.items()})
+    run.log({"report/markdown": wandb.Html(f"<pre>{markdown.read_text()}</pre>")})
+    run.finish()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="pursuit-report", description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", help="evaluation run dirs or dirs above them (multirun)")
+    parser.add_argument("--out", default="report", help="output folder (default: ./report)")
+    parser.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples")
+    parser.add_argument("--ci", choices=("stratified", "hierarchical"), default="stratified")
+    parser.add_argument(
+        "--tracker", choices=("none", "wandb"), default="none", help="also log to wandb (offline)"
+    )
+    parser.add_argument("--no-episodes", action="store_true", help="skip the rendered episode per method")
+    parser.add_argument("--episode-map", default="stage5", help="map of the rendered episodes")
+    parser.add_argument("--episode-steps", type=int, default=None, help="cap on a rendered episode's steps")
+    parser.add_argument(
+        "--archive", default=None, metavar="DIR", help="also copy each run's episode tables to DIR/<run>"
+    )
+    args = parser.parse_args(argv)
+    episodes = None
+    if not args.no_episodes:
+        overrides = {} if args.episode_steps is None else {"max_steps": args.episode_steps}
+        episodes = {"map_name": args.episode_map, "env_overrides": overrides}
+    try:
+        report = write_report(
+            args.runs, args.out, n_boot=args.n_boot, ci=args.ci, tracker=args.tracker, episodes=episodes
+        )
+        archived = archive_runs(find_runs(args.runs), args.archive) if args.archive else []
+    except (ReportError, metrics.EpisodeTableError) as err:
+        print(f"pursuit-report: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"pursuit-report: {os_error_line(err)}", file=sys.stderr)
+        return 2
+    print(f"wrote {report.markdown} ({len(report.plots)} plots) and {report.marl_eval}")
+    if archived:
+        print(f"archived {len(archived)} runs in {args.archive}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,166 @@
+"""From a composed config to torchrl objects: the env with its transforms, policy, critic, loss.
+
+These are the only functions that place things on a device. The evaluation and rendering apps
+build their policy through :func:`policy_from_checkpoint`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+from torchrl.modules import PopArtValueNorm, RunningValueNorm
+from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
+
+from pursuit.config import Config, observation_blocks
+from pursuit.env.keys import ACTION, LOG_PROB, OBS, REWARD, STATE, VALUE
+from pursuit.env.layout import masked_slice
+from pursuit.training import models
+from pursuit.training.checkpoint import (
+    CheckpointError,
+    check_compatible,
+    compatibility_signature,
+    load_checkpoint,
+)
+
+LOSSES = {"ippo": IPPOLoss, "mappo": MAPPOLoss}
+SHIFTED_BUDGET = 2  # extra critic slots per rollout for the shifted GAE (see make_loss)
+
+
+def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> TransformedEnv:
+    """``PursuitEnv`` wrapped in the transforms the config asks for.
+
+    The gate and the mask read the 83-D layout, so they come before anything that reshapes the
+    observation: training adds ``VisibilityGate`` (tau of the env's stage; the curriculum moves
+    it), then ``ObservationMask`` keeps the baseline's blocks, and a GRU policy gets ``InitTracker``
+    and its recurrent-state primer. In training the env also withholds sightings from the guidance
+    while the gate is closed (`PursuitEnv(training_gate=True)`). No ``RewardSum``: the env reports
+    the team's episode return
+    (SPEC §6) in ``("info", "episode_return")``, and a transform per step costs ~0.5 ms at 128 envs.
+    """
+    from pursuit.env import PursuitEnv  # the env and transforms are imported late: heavy, and
+    from pursuit.transforms import ObservationMask, VisibilityGate  # not needed to validate a config
+
+    base = PursuitEnv(cfg.env, num_envs=num_envs, device=device, training_gate=training)
+    transforms = []
+    if training:
+        transforms.append(VisibilityGate(base.gate_tau))
+    transforms.append(ObservationMask(observation_blocks(cfg)))
+    primer = models.make_recurrent_primer(cfg.model, base.full_observation_spec[OBS].shape[-2])
+    if primer is not None:
+        transforms += [InitTracker(), primer]
+    return TransformedEnv(base, Compose(*transforms))
+
+
+def set_stage(env: TransformedEnv, stage: int) -> None:
+    """Move a training env to a curriculum stage: evader speed, capture radius and gate tau."""
+    from pursuit.transforms import VisibilityGate
+
+    env.base_env.set_stage(stage)
+    for transform in env.transform:
+        if isinstance(transform, VisibilityGate):
+            transform.tau = env.base_env.gate_tau
+
+
+def env_dims(env) -> dict:
+    obs_spec = env.full_observation_spec
+    return {
+        "obs_dim": obs_spec[OBS].shape[-1],
+        "n_agents": obs_spec[OBS].shape[-2],
+        "state_dim": obs_spec[STATE].shape[-1],
+        "action_dim": env.full_action_spec[ACTION].shape[-1],
+    }
+
+
+def make_policy(cfg, env):
+    dims = env_dims(env)
+    prior = None
+    if cfg.model.guidance_prior:
+        guidance = masked_slice(observation_blocks(cfg), "guidance")  # present: config.validate checks
+        prior = models.GuidancePrior(guidance, tuple(cfg.env.max_speed), yaw_gain=cfg.model.prior_yaw_gain)
+    return models.make_actor(cfg.model, dims["obs_dim"], dims["n_agents"], env.full_action_spec_unbatched,
+                             env.device, prior=prior)
+
+
+def make_critic(cfg, env):
+    dims = env_dims(env)
+    return models.make_critic(cfg.model, cfg.algorithm.critic, dims["obs_dim"], dims["state_dim"],
+                              dims["n_agents"], env.device)
+
+
+def make_loss(cfg, actor, critic, functional: bool = True):
+    """torchrl's ``IPPOLoss`` or ``MAPPOLoss`` with its multi-agent GAE on per-agent rewards.
+    ``functional`` is torchrl's (its default: the loss holds the parameters and swaps them into
+    the modules on every call); ``benchmarks/update_profile.py`` times the other mode."""
+    alg = cfg.algorithm
+    value_norm = {"none": None, "popart": PopArtValueNorm, "running": RunningValueNorm}[alg.value_norm]
+    loss = LOSSES[alg.name](
+        actor,
+        critic,
+        clip_epsilon=alg.clip_epsilon,
+        entropy_coeff=alg.entropy_coeff,
+        critic_coeff=alg.critic_coeff,
+        loss_critic_type=alg.loss_critic_type,
+        normalize_advantage=alg.normalize_advantage,
+        clip_value=alg.clip_value,
+        value_norm=value_norm(shape=1) if value_norm is not None else None,
+        functional=functional,
+    )
+    # The reward is per agent; done/terminated stay at the root, and MultiAgentGAE broadcasts
+    # them over the agent dim.
+    loss.set_keys(reward=REWARD, action=ACTION, sample_log_prob=LOG_PROB, value=VALUE)
+    # shifted: the critic runs once over a rollout's T observations plus its last "next" one, not
+    # twice over T (root and "next"); it saves ~0.05 s of each default batch. A timeout needs one
+    # more slot for its true next observation (terminations need none); 3000-step episodes put at
+    # most one in a rollout, hence the budget of 2. Samples beyond the budget are marked False in
+    # "shifted_valid", and torchrl's losses mask them.
+    loss.make_value_estimator(ValueEstimators.MAGAE, gamma=alg.gamma, lmbda=alg.lmbda, shifted=True,
+                              shifted_budget=SHIFTED_BUDGET)
+    return loss
+
+
+def config_from_yaml(text: str) -> DictConfig:
+    """A checkpoint's stored config, typed by the schema (unknown keys fail). A key added after
+    the checkpoint was written takes the value that reproduces the run, not today's default
+    (``LEGACY_DEFAULTS``), so a shipped checkpoint acts and is evaluated as it was trained."""
+    stored = OmegaConf.create(text)
+    for key, value in LEGACY_DEFAULTS.items():
+        if OmegaConf.select(stored, key, default=MISSING_KEY) is MISSING_KEY:
+            OmegaConf.update(stored, key, value, force_add=True)
+    return OmegaConf.merge(OmegaConf.structured(Config), stored)
+
+
+MISSING_KEY = object()
+# Keys whose default changed meaning on 2026-12-21 (SPEC §3, §10): what a run before it used.
+LEGACY_DEFAULTS = {"model.prior_form": "pre_tanh", "env.lidar_sees_pursuers": False, "env.centring_gain": 1.0,
+                   "env.centring_length": 0.0}
+
+
+def policy_from_checkpoint(path: str | Path, env=None, device="cpu"):
+    """The trained policy of a checkpoint and its config, for evaluation and rendering.
+
+    ``env`` (optional) is the env the policy will act in; it is checked against the weights (a
+    50-D checkpoint in an 83-D env fails with one line). Without it a 1-env copy of the training
+    env (no gate) gives the specs. Returns ``(policy, cfg)``.
+    """
+    payload = load_checkpoint(path)
+    cfg = config_from_yaml(payload["config"])
+    if env is None:
+        env = make_env(cfg, num_envs=1, device=device, training=False)
+    dims = env_dims(env)
+    current = {k: dims[k] for k in ("obs_dim", "n_agents", "action_dim")}
+    check_compatible(payload, current, path)
+    policy = make_policy(cfg, env)
+    try:
+        policy.load_state_dict(payload["policy"])
+    except RuntimeError as exc:
+        raise CheckpointError(f"checkpoint {path}: policy weights do not fit ({str(exc).splitlines()[0]})") \
+            from exc
+    return policy, cfg
+
+
+def signature(cfg, env) -> dict:
+    d = env_dims(env)
+    return compatibility_signature(cfg, d["obs_dim"], d["state_dim"], d["n_agents"], d["action_dim"])
+
