@@ -16,6 +16,8 @@ from pathlib import Path
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from pursuit import choices
+from pursuit.baselines.registry import SCRIPTED
 from pursuit.env.config import STAGES, EnvConfig
 from pursuit.env.layout import BLOCKS, PROFILES
 from pursuit.errors import PursuitError
@@ -39,7 +41,7 @@ class ConfigError(PursuitError):
 
 
 # Baselines whose conf/baseline file exists for pursuit-eval, with no learned part (SPEC §8).
-SCRIPTED_BASELINES = ("apf_pn", "guidance")
+SCRIPTED_BASELINES = tuple(SCRIPTED)  # pursuit.baselines.registry: nothing to train
 
 
 @dataclass
@@ -305,10 +307,10 @@ def validate(cfg) -> None:
             raise ConfigError(
                 f"baseline.blocks has unknown or no blocks {unknown}; choose from {list(BLOCKS)}"
             )
-    _choice(cfg, "algorithm.name", {"ippo", "mappo"})
-    _choice(cfg, "algorithm.critic", {"decentralised", "centralised"})
-    _choice(cfg, "algorithm.loss_critic_type", {"l1", "l2", "smooth_l1"})
-    _choice(cfg, "algorithm.value_norm", {"none", "popart", "running"})
+    _choice(cfg, "algorithm.name", choices.LOSSES)
+    _choice(cfg, "algorithm.critic", choices.CRITICS)
+    _choice(cfg, "algorithm.loss_critic_type", choices.CRITIC_LOSS_TYPES)
+    _choice(cfg, "algorithm.value_norm", choices.VALUE_NORMS)
     for key in ("algorithm.gamma", "algorithm.lmbda"):
         if not 0.0 < _get(cfg, key) <= 1.0:
             raise ConfigError(f"{key}={_get(cfg, key)} must be in (0, 1]")
@@ -317,15 +319,15 @@ def validate(cfg) -> None:
     _positive(cfg, "algorithm.critic_coeff")
     if cfg.algorithm.target_kl is not None:
         _positive(cfg, "algorithm.target_kl")
-    _choice(cfg, "model.name", {"mlp", "gru"})
-    _choice(cfg, "model.activation", {"tanh", "relu", "elu"})
+    _choice(cfg, "model.name", choices.MODELS)
+    _choice(cfg, "model.activation", choices.ACTIVATIONS)
     if not cfg.model.actor_cells or not cfg.model.critic_cells or min(
         [*cfg.model.actor_cells, *cfg.model.critic_cells]
     ) < 1:
         raise ConfigError("model.actor_cells / model.critic_cells must be non-empty lists of sizes >= 1")
     _positive(cfg, "model.init_std")
-    _choice(cfg, "model.prior_form", {"action", "pre_tanh"})
-    _choice(cfg, "model.action_likelihood", {"normal", "clipped"})
+    _choice(cfg, "model.prior_form", choices.PRIOR_FORMS)
+    _choice(cfg, "model.action_likelihood", choices.ACTION_LIKELIHOODS)
     _positive(cfg, "model.residual_scale")
     _positive(cfg, "model.explore_std")
     if cfg.model.guidance_prior and "guidance" not in observation_blocks(cfg):
@@ -342,7 +344,7 @@ def validate(cfg) -> None:
     _positive(cfg, "train.threads", allow_zero=True)
     if cfg.train.max_grad_norm is not None:
         _positive(cfg, "train.max_grad_norm")
-    _choice(cfg, "train.lr_schedule", {"constant", "linear", "cosine", "adaptive"})
+    _choice(cfg, "train.lr_schedule", choices.LR_SCHEDULES)
     _positive(cfg, "train.desired_kl")
     if not 0.0 <= cfg.train.lr_final_fraction <= 1.0:
         raise ConfigError(f"train.lr_final_fraction={cfg.train.lr_final_fraction} must be in [0, 1]")
@@ -376,6 +378,6 @@ def validate(cfg) -> None:
         raise ConfigError(f"train.curriculum.promote_success={cur.promote_success} must be in (0, 1]")
     _positive(cfg, "train.curriculum.window")
     _positive(cfg, "train.curriculum.stage_frames", allow_zero=True)
-    _choice(cfg, "logger.backend", {"wandb", "csv", "tensorboard", "none"})
+    _choice(cfg, "logger.backend", choices.LOGGERS)
     _choice(cfg, "logger.mode", {"offline", "online", "disabled"})
     _positive(cfg, "logger.log_every")

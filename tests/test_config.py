@@ -185,3 +185,22 @@ def test_paper_cpu_preset_composes_for_every_learned_baseline_with_one_reward():
     assert all(c.env.collision == "shield" for c in cfgs.values())
 
 
+
+
+def test_one_registry_of_scripted_baselines_drives_the_config_the_evaluation_and_the_report():
+    from pursuit.baselines.registry import SCRIPTED, ScriptedBaseline
+    from pursuit.evaluation.policies import scripted_source
+    from pursuit.reporting.tables import display_name
+
+    assert set(SCRIPTED) >= {"apf_pn", "guidance"}
+    for name, entry in SCRIPTED.items():
+        assert name in pc.SCRIPTED_BASELINES  # training refuses it
+        source = scripted_source(name)
+        assert source.method == name and source.profile == entry.profile
+        assert display_name(name) == entry.display
+    # a new entry reaches the evaluation without another list to edit
+    SCRIPTED["probe"] = ScriptedBaseline("probe", "PROBE", "lite", SCRIPTED["random"].make)
+    try:
+        assert scripted_source("probe").profile == "lite"
+    finally:
+        del SCRIPTED["probe"]

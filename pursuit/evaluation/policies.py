@@ -10,12 +10,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from pursuit.env.keys import ACTION
+from pursuit.baselines.registry import SCRIPTED as REGISTRY
+from pursuit.baselines.registry import RandomPolicy  # noqa: F401  (re-exported)
 from pursuit.evaluation.config import EvalConfigError
 
 
@@ -34,23 +34,7 @@ class PolicySource:
         return self.config.env
 
 
-SCRIPTED = ("apf_pn", "guidance", "random")
-
-
-class RandomPolicy:
-    """Uniform actions in [-1, 1] from its own generator: the floor any policy should beat."""
-
-    def __init__(self, action_shape, seed: int = 0, device="cpu"):
-        self.action_shape = tuple(action_shape)
-        self.generator = torch.Generator(device=device).manual_seed(seed)
-        self.device = device
-
-    def __call__(self, td):
-        # The batch from the input, so it also serves a compacted evaluation env of fewer sub-envs.
-        shape = (*td.batch_size, *self.action_shape[td.batch_dims:])
-        action = torch.rand(shape, generator=self.generator, device=self.device) * 2 - 1
-        td.set(ACTION, action)
-        return td
+SCRIPTED = tuple(REGISTRY)  # the scripted policies' names (pursuit.baselines.registry)
 
 
 def scripted_config(name: str, profile: str = "full") -> DictConfig:
@@ -64,38 +48,16 @@ def scripted_config(name: str, profile: str = "full") -> DictConfig:
 
 
 def scripted_source(name: str) -> PolicySource:
-    if name == "apf_pn":
-        from pursuit.baselines.apf_pn import make_apf_pn_policy
-
-        return PolicySource(
-            "apf_pn",
-            "full",
-            scripted_config("apf_pn"),
-            lambda env, env_cfg: make_apf_pn_policy(env_cfg),
-            {"baseline": "apf_pn"},
+    """A scripted baseline of the registry (pursuit.baselines.registry) as a policy source."""
+    if name not in REGISTRY:
+        raise EvalConfigError(
+            f"baseline={name} is not a scripted policy ({', '.join(SCRIPTED)}); "
+            "evaluate a trained one with checkpoint=PATH"
         )
-    if name == "guidance":
-        from pursuit.baselines.guidance import PROFILE, make_guidance_policy
-        from pursuit.env.layout import PROFILES
-
-        cfg = scripted_config("guidance", PROFILE)
-        return PolicySource(
-            "guidance",
-            PROFILE,
-            cfg,
-            lambda env, env_cfg: make_guidance_policy(env_cfg, PROFILES[PROFILE], cfg.model.prior_yaw_gain),
-            {"baseline": "guidance"},
-        )
-    if name == "random":
-
-        def make(env, env_cfg):
-            return RandomPolicy(env.full_action_spec[ACTION].shape, device=env.device)
-
-        return PolicySource("random", "full", scripted_config("random"), make, {"baseline": "random"})
-    raise EvalConfigError(
-        f"baseline={name} is not a scripted policy ({', '.join(SCRIPTED)}); "
-        "evaluate a trained one with checkpoint=PATH"
-    )
+    entry = REGISTRY[name]
+    cfg = scripted_config(name, entry.profile)
+    return PolicySource(name, entry.profile, cfg, lambda env, env_cfg: entry.make(env, env_cfg, cfg),
+                        {"baseline": name})
 
 
 def checkpoint_source(path: str, device: str = "cpu") -> PolicySource:

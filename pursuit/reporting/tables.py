@@ -11,6 +11,8 @@ import re
 
 import numpy as np
 
+from pursuit.baselines.registry import SCRIPTED
+
 # SPEC §9, the paper's Stage-5 table: (mean, std) over 3 seeds x 500 episodes.
 PAPER_MAIN = {
     "OURS-LITE": {
@@ -60,8 +62,7 @@ METHOD_NAMES = {
     "euclidean": "EUCLIDEAN",
     "local_no_gate": "LOCAL-NO-GATE",
     "ctde_mappo": "CTDE MAPPO",
-    "apf_pn": "APF+PN",
-    "guidance": "GUIDANCE",
+    **{name: b.display for name, b in SCRIPTED.items()},  # pursuit.baselines.registry
 }
 MAIN_COLUMNS = (
     ("success", "success"),

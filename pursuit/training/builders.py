@@ -10,9 +10,9 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import Compose, InitTracker, TransformedEnv
-from torchrl.modules import PopArtValueNorm, RunningValueNorm
-from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
+from torchrl.objectives import ValueEstimators
 
+from pursuit import choices
 from pursuit.config import Config, observation_blocks
 from pursuit.env.keys import ACTION, LOG_PROB, OBS, REWARD, STATE, VALUE
 from pursuit.env.layout import masked_slice
@@ -24,7 +24,7 @@ from pursuit.training.checkpoint import (
     load_checkpoint,
 )
 
-LOSSES = {"ippo": IPPOLoss, "mappo": MAPPOLoss}
+LOSSES = choices.LOSSES
 SHIFTED_BUDGET = 2  # extra critic slots per rollout for the shifted GAE (see make_loss)
 
 
@@ -94,7 +94,7 @@ def make_loss(cfg, actor, critic, functional: bool = True):
     ``functional`` is torchrl's (its default: the loss holds the parameters and swaps them into
     the modules on every call); ``benchmarks/update_profile.py`` times the other mode."""
     alg = cfg.algorithm
-    value_norm = {"none": None, "popart": PopArtValueNorm, "running": RunningValueNorm}[alg.value_norm]
+    value_norm = choices.VALUE_NORMS[alg.value_norm]
     loss = LOSSES[alg.name](
         actor,
         critic,
