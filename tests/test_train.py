@@ -173,7 +173,7 @@ def test_the_kl_bound_stops_the_epochs_and_the_adaptive_lr_follows_the_kl(tmp_pa
     assert scalars(tmp_path / "bounded", "train/update_fraction") == [2 / 4] * 4
     train(make_cfg(*base), tmp_path / "free")
     assert scalars(tmp_path / "free", "train/update_fraction") == [1.0] * 4
-    for desired, factor in ((1e-12, 1 / 1.5), (1e3, 1.5)):
+    for desired, factor in ((1e-12, 1 / 1.5), (1.0, 1.5)):
         job = tmp_path / f"adaptive_{desired}"
         adaptive = ["train.lr_schedule=adaptive", f"train.desired_kl={desired}", "train.lr=1e-4"]
         train(make_cfg(*base, *adaptive), job)

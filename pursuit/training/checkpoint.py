@@ -302,6 +302,54 @@ def continue_episodes(saved: dict | None, env, collector) -> bool:
     return True
 
 
+# ----- the training payload ---------------------------------------------------------------
+def training_payload(cfg, iteration: int, frames: int, compat: dict, policy, critic, loss_module, optim,
+                     scheduler, curriculum, env, collector, metrics: dict) -> dict:
+    """Everything a resume needs to continue a run exactly (weights, optimiser, schedule,
+    curriculum, random state, the episodes in flight) and a reader needs to know what it is."""
+    from omegaconf import OmegaConf
+
+    return {
+        "iteration": iteration, "frames": frames, "baseline": cfg.baseline.name, "seed": cfg.seed,
+        "config": OmegaConf.to_yaml(cfg, resolve=True), "compat": compat,
+        "policy": weights(policy), "critic": weights(critic), "loss": weights(loss_module),
+        "optimizer": optim.state_dict(), "scheduler": scheduler.state_dict(),
+        "curriculum": curriculum.state_dict(), "rng": rng_state(env_generators(env)),
+        "episodes": running_episodes(env, collector), "metrics": metrics,
+    }  # fmt: skip
+
+
+def restore_training(payload: dict, path, cfg, stored_cfg, compat: dict, loss_module, optim, scheduler,
+                     curriculum) -> tuple[int, int]:
+    """Load a checkpoint's training state into a freshly built run, after checking that it fits
+    (`compat`, the architecture) and that this run's overrides can be applied (`stored_cfg`, the
+    checkpoint's config). Returns (iteration, frames)."""
+    from pursuit.training.lr_schedules import restore_schedule
+
+    check_compatible(payload, compat, path)
+    resume_conflict(stored_cfg, cfg, path)
+    try:
+        loss_module.load_state_dict(payload["loss"])
+    except RuntimeError as exc:
+        raise CheckpointError(f"checkpoint {path}: weights do not fit this config "
+                              f"({str(exc).splitlines()[0]})") from exc
+    optim.load_state_dict(payload["optimizer"])
+    restore_schedule(scheduler, optim, payload["scheduler"], cfg.train.lr)
+    curriculum.load_state_dict(payload["curriculum"])
+    return payload["iteration"], payload["frames"]
+
+
+def continue_run(payload: dict, path, env, collector) -> bool:
+    """After the collector is built (which reset the envs): the checkpoint's random state and
+    running episodes replace that, so the run continues where the unbroken one is. False (and the
+    collector reset) when the checkpoint holds no episodes this env can continue."""
+    restore_rng_state(payload["rng"], env_generators(env))
+    if continue_episodes(payload.get("episodes"), env, collector):
+        return True
+    collector.reset()
+    return False
+
+
 def release_copy(src: str | Path, dst_dir: str | Path) -> Path:
     """Copy a checkpoint to ``dst_dir/last.pt`` without its running episodes (``episodes``, ~1 MB
     at 256 sub-envs, only a resume reads them), re-digested: what `models/` ships. A resume from

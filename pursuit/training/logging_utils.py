@@ -119,3 +119,67 @@ def exploration_metrics(data, residual_scale: float = 1.0) -> dict[str, float]:
 
 def _mean(x: torch.Tensor) -> float:
     return float(x.float().mean()) if x.numel() else math.nan
+
+
+def batch_metrics(data, training_tds: list, planned_steps: int, lr: float, curriculum, times: dict,
+                  frames: int, iteration: int, residual_scale: float) -> dict[str, float]:
+    """Every metric of one training batch: its episodes, reward terms, NaN actions, the update's
+    losses and diagnostics (means over its minibatch steps), exploration, curriculum and timing."""
+    losses = torch.stack(training_tds).float().mean()
+    return {
+        **episode_metrics(data),
+        **reward_term_metrics(data),
+        **nan_action_metrics(data),
+        **{f"train/{k}": float(v) for k, v in losses.items()},
+        "train/lr": lr,
+        "train/update_fraction": len(training_tds) / planned_steps,
+        **exploration_metrics(data, residual_scale),
+        "curriculum/stage": curriculum.stage,
+        "curriculum/recent_success": curriculum.success_rate,
+        "curriculum/gate_tau": curriculum.gate_tau or 0.0,
+        "time/frames_per_s": data.numel() / times["iteration"],
+        "time/collect_s": times["collect"],
+        "time/update_s": times["update"],
+        "time/elapsed_s": times["elapsed"],
+        "frames": frames,
+        "iteration": iteration,
+    }
+
+
+class Progress:
+    """The run's progress bar. A time-limited run ends at its time budget long before its frame
+    total (the default 50 M), so its bar counts seconds of the budget and shows the frames in the
+    postfix; otherwise it counts frames. Warnings (a NaN action) go above the bar."""
+
+    def __init__(self, train_cfg, total_frames: int, frames: int, start: float):
+        from tqdm import tqdm
+
+        self.timed = bool(train_cfg.time_limit_min)
+        self.start = start
+        if self.timed:
+            self.bar = tqdm(total=round(60.0 * train_cfg.time_limit_min), unit="s", dynamic_ncols=True,
+                            disable=not train_cfg.progress, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} s "
+                            "[{elapsed}<{remaining}{postfix}]")
+        else:
+            self.bar = tqdm(total=total_frames, initial=frames, unit="frames", dynamic_ncols=True,
+                            disable=not train_cfg.progress)
+
+    def write(self, line: str) -> None:
+        self.bar.write(line)
+
+    def update(self, batch_frames: int, frames: int, metrics: dict, now: float) -> None:
+        postfix = {"stage": metrics["curriculum/stage"],
+                   "success": f"{metrics.get('episode/success', float('nan')):.2f}",
+                   "fps": f"{metrics['time/frames_per_s']:.0f}"}
+        if self.timed:
+            self.bar.update(min(round(now - self.start), self.bar.total) - self.bar.n)
+            postfix["frames"] = f"{frames / 1e6:.2f}M"
+        else:
+            self.bar.update(batch_frames)
+        self.bar.set_postfix(postfix)
+        if metrics.get("env/nan_actions"):
+            self.write(f"pursuit-train: iteration {metrics['iteration']}: {metrics['env/nan_actions']:.0f} "
+                       f"agent-steps had a NaN action (read as 0); the policy has diverged")
+
+    def close(self) -> None:
+        self.bar.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 
 class KLAdaptiveFactor:
@@ -36,3 +37,28 @@ def lr_factor(train_cfg, n_iterations: int):
     if train_cfg.lr_schedule == "cosine":
         return lambda it: final + (1.0 - final) * 0.5 * (1.0 + np.cos(np.pi * min(it / n_iterations, 1.0)))
     return lambda it: 1.0
+
+
+def step_schedule(scheduler, training_tds: list) -> None:
+    """Advance the schedule one batch; the adaptive rule first reads the batch's mean KL."""
+    factor = scheduler.lr_lambdas[0]
+    if isinstance(factor, KLAdaptiveFactor):
+        factor.update(float(torch.stack([t["kl_approx"] for t in training_tds]).mean()))
+    scheduler.step()
+
+
+def restore_schedule(scheduler, optim, state: dict, lr: float) -> None:
+    """Load a checkpoint's schedule position (and the adaptive rule's state) with ``lr`` as its
+    base: the optimiser's and the schedule's saved lr would win over ``train.lr``, and the run's
+    config would then claim an lr it does not use. The current lr is that base at the restored
+    position; it is read from the optimiser (`current_lr`), not from the scheduler's cache."""
+    scheduler.load_state_dict(state)
+    scheduler.base_lrs = [float(lr)] * len(optim.param_groups)
+    factor = scheduler.lr_lambdas[0](scheduler.last_epoch)
+    for group in optim.param_groups:
+        group["initial_lr"] = float(lr)
+        group["lr"] = float(lr) * factor
+
+
+def current_lr(optim) -> float:
+    return float(optim.param_groups[0]["lr"])

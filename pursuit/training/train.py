@@ -24,12 +24,11 @@ import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import HydraException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import set_recurrent_mode
-from tqdm import tqdm
 
 from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
@@ -46,14 +45,8 @@ from pursuit.training.builders import (
     signature,
 )
 from pursuit.training.curriculum import Curriculum
-from pursuit.training.logging_utils import (
-    episode_metrics,
-    exploration_metrics,
-    make_logger,
-    nan_action_metrics,
-    reward_term_metrics,
-)
-from pursuit.training.lr_schedules import KLAdaptiveFactor, lr_factor
+from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
+from pursuit.training.lr_schedules import current_lr, lr_factor, step_schedule
 from pursuit.world.cache import remove_orphan_temp_files
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -76,217 +69,117 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     resume_path = ckpt.resolve_resume(cfg.train.resume, output_dir, cfg.baseline.name, cfg.seed)
     payload = ckpt.load_checkpoint(resume_path) if resume_path is not None else None
 
-    # Env, curriculum, models, loss
-    # Burn-in of one episode's time limit before a success promotion (see Curriculum).
+    # Env, curriculum (burn-in: one episode's time limit before a success promotion), models, loss
     curriculum = Curriculum.from_config(cfg.train.curriculum, burn_in=cfg.env.max_steps)
     env = make_env(cfg, cfg.train.num_envs, device)
     env.set_seed(cfg.seed)
-    policy = make_policy(cfg, env)
-    critic = make_critic(cfg, env)
+    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
     loss_module = make_loss(cfg, policy, critic)
     optim = torch.optim.Adam(loss_module.parameters(), cfg.train.lr)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optim, lr_factor(cfg.train, n_iterations))
-
-    # Resume
     iteration, frames = 0, 0
     if payload is not None:
-        ckpt.check_compatible(payload, signature(cfg, env), resume_path)
-        ckpt.resume_conflict(config_from_yaml(payload["config"]), cfg, resume_path)
-        try:
-            loss_module.load_state_dict(payload["loss"])
-        except RuntimeError as exc:
-            raise ckpt.CheckpointError(f"checkpoint {resume_path}: weights do not fit this config "
-                                       f"({str(exc).splitlines()[0]})") from exc
-        optim.load_state_dict(payload["optimizer"])
-        scheduler.load_state_dict(payload["scheduler"])
-        # The optimiser's and the schedule's saved lr would win over train.lr, and the run's config
-        # would then claim an lr it does not use: this run's train.lr is the schedule's base, and the
-        # current lr is that base at the restored schedule position.
-        scheduler.base_lrs = [float(cfg.train.lr)] * len(optim.param_groups)
-        factor = scheduler.lr_lambdas[0](scheduler.last_epoch)
-        for group in optim.param_groups:
-            group["initial_lr"] = float(cfg.train.lr)
-            group["lr"] = float(cfg.train.lr) * factor
-        scheduler._last_lr = [group["lr"] for group in optim.param_groups]
-        curriculum.load_state_dict(payload["curriculum"])
-        iteration, frames = payload["iteration"], payload["frames"]
-        print(f"pursuit-train: resuming {resume_path} at iteration {iteration}, {frames} frames",
-              file=sys.stderr)
+        stored = config_from_yaml(payload["config"])
+        iteration, frames = ckpt.restore_training(payload, resume_path, cfg, stored, signature(cfg, env),
+                                                  loss_module, optim, scheduler, curriculum)
+        say(f"resuming {resume_path} at iteration {iteration}, {frames} frames")
     set_stage(env, curriculum.stage)
     if iteration >= n_iterations:
-        print(f"pursuit-train: {resume_path} already holds all {n_iterations} iterations; nothing to do",
-              file=sys.stderr)
+        say(f"{resume_path} already holds all {n_iterations} iterations; nothing to do")
         return payload["metrics"]
 
     collector = Collector(
-        env,
-        policy,
-        device=device,
-        storing_device=device,
-        frames_per_batch=frames_per_batch,
-        total_frames=max(0, n_iterations - iteration) * frames_per_batch,
+        env, policy, device=device, storing_device=device, frames_per_batch=frames_per_batch,
+        total_frames=(n_iterations - iteration) * frames_per_batch,
         auto_register_policy_transforms=False,  # make_env adds the GRU's InitTracker and primer
         compile_policy=True if cfg.train.compile else None,
-    )
-    if payload is not None:
-        # Building the collector reset the envs; the checkpoint's running episodes and random
-        # state replace that, so the run continues exactly where the unbroken one is.
-        ckpt.restore_rng_state(payload["rng"], ckpt.env_generators(env))
-        if not ckpt.continue_episodes(payload.get("episodes"), env, collector):
-            print(f"pursuit-train: {resume_path} holds no running episodes of {cfg.train.num_envs} "
-                  f"sub-envs; starting fresh ones", file=sys.stderr)
-            collector.reset()
-
+    )  # fmt: skip
+    if payload is not None and not ckpt.continue_run(payload, resume_path, env, collector):
+        say(f"{resume_path} holds no running episodes of {cfg.train.num_envs} sub-envs; starting fresh ones")
     # Recurrent minibatches are whole [rollout_steps] chunks, so the storage holds one per sub-env.
     chunk = cfg.train.rollout_steps if recurrent else 1
-    replay_buffer = ReplayBuffer(
-        storage=LazyTensorStorage(frames_per_batch // chunk, device=device),
-        sampler=SamplerWithoutReplacement(),
-        batch_size=cfg.train.minibatch_size // chunk,
-    )
-    n_minibatches = frames_per_batch // cfg.train.minibatch_size
+    replay_buffer = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch // chunk, device=device),
+                                 sampler=SamplerWithoutReplacement(),
+                                 batch_size=cfg.train.minibatch_size // chunk)
+    planned_steps = cfg.train.num_epochs * (frames_per_batch // cfg.train.minibatch_size)
     train_keys = train_keys_of(loss_module)
-    target_kl = cfg.algorithm.target_kl
-
     update = make_update(loss_module, optim, cfg.train.max_grad_norm)
-
-    if cfg.train.compile:
-        # As torchrl's PPO recipes do: the whole step is one compiled function; the loss's backward
-        # graph is compiled with its forward (AOTAutograd), `.backward()` is a graph break, and the
-        # clipping and the Adam step after it are a second graph.
+    if cfg.train.compile:  # as torchrl's PPO recipes do: the loss, backward, clip and Adam step
         update = torch.compile(update)
 
     logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
     checkpoint_dir = output_dir / "checkpoints"
     remove_orphan_temp_files(checkpoint_dir)  # left by a run of this folder killed mid-write
-    # A time-limited run ends at its time budget long before its frame total (the default 50 M), so
-    # its bar counts seconds of the budget, and the frames go in the postfix; otherwise it counts frames.
-    timed = bool(cfg.train.time_limit_min)
-    if timed:
-        bar = tqdm(total=round(60.0 * cfg.train.time_limit_min), unit="s", dynamic_ncols=True,
-                   disable=not cfg.train.progress, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} s "
-                   "[{elapsed}<{remaining}{postfix}]")
-    else:
-        bar = tqdm(total=n_iterations * frames_per_batch, initial=frames, unit="frames", dynamic_ncols=True,
-                   disable=not cfg.train.progress)
-    metrics: dict = {}
-    run_start = time.perf_counter()
+    run_start = iteration_start = time.perf_counter()
+    progress = Progress(cfg.train, n_iterations * frames_per_batch, frames, run_start)
     deadline = run_start + 60.0 * cfg.train.time_limit_min if cfg.train.time_limit_min else None
-    iteration_start = time.perf_counter()
+    metrics: dict = {}
     for data in collector:
-        collect_time = time.perf_counter() - iteration_start
+        times = {"collect": time.perf_counter() - iteration_start}
         iteration += 1
         frames += data.numel()
-
-        with torch.no_grad():
-            # No params: the shifted single call (see make_loss) needs the same parameters at t
-            # and t + 1, and without params the estimator runs the critic as it is.
+        with torch.no_grad():  # no params: the shifted single call needs the critic as it is
             loss_module.value_estimator(data)
         replay_buffer.empty()
-        # The loss reads a few keys of the ~65 a batch carries (info, the 338-D state, "next"):
-        # storing only those makes every minibatch sample copy a fraction of the bytes.
+        # The loss reads a few of the ~65 keys a batch carries: sampling only those copies less.
         train_data = data.select(*train_keys, strict=False)
         replay_buffer.extend(train_data if recurrent else train_data.reshape(-1))
-
         update_start = time.perf_counter()
-        training_tds = []
         with set_recurrent_mode(recurrent):
-            for _ in range(cfg.train.num_epochs * n_minibatches):
-                training_tds.append(update(replay_buffer.sample()))
-                # algorithm.target_kl: the batch's epochs stop once a minibatch's policy has moved
-                # this far from the collecting one (measured before that step). torchrl's kl_approx
-                # is the k1 estimate mean(log pi_old - log pi), which a minibatch can draw below
-                # zero; its magnitude is what the bound reads.
-                if target_kl is not None and abs(float(training_tds[-1]["kl_approx"])) > target_kl:
-                    break
-        if isinstance(scheduler.lr_lambdas[0], KLAdaptiveFactor):
-            scheduler.lr_lambdas[0].update(float(torch.stack([t["kl_approx"] for t in training_tds]).mean()))
-        scheduler.step()
+            training_tds = ppo_epochs(update, replay_buffer, planned_steps, cfg.algorithm.target_kl)
+        step_schedule(scheduler, training_tds)
         collector.update_policy_weights_()
-        update_time = time.perf_counter() - update_start
+        times["update"] = time.perf_counter() - update_start
 
-        # Curriculum and metrics; the episode/* metrics are over every episode that ended.
-        episodes = episode_metrics(data)
-        promoted = curriculum.record(data, (iteration - 1) * cfg.train.rollout_steps)
-        if promoted:
+        if curriculum.record(data, (iteration - 1) * cfg.train.rollout_steps):
             set_stage(env, curriculum.stage)
-            minutes = (time.perf_counter() - run_start) / 60.0
-            bar.write(f"pursuit-train: stage {curriculum.stage} at {frames} frames ({minutes:.1f} min), "
-                      f"promoted by {curriculum.promotion_reasons[-1]}")
-        iteration_time = time.perf_counter() - iteration_start
-        losses = torch.stack(training_tds).float().mean()
-        metrics = {
-            **episodes,
-            **reward_term_metrics(data),
-            **nan_action_metrics(data),
-            **{f"train/{k}": float(v) for k, v in losses.items()},
-            "train/lr": scheduler.get_last_lr()[0],
-            "train/update_fraction": len(training_tds) / (cfg.train.num_epochs * n_minibatches),
-            **exploration_metrics(data, cfg.model.residual_scale),
-            "curriculum/stage": curriculum.stage,
-            "curriculum/recent_success": curriculum.success_rate,
-            "curriculum/gate_tau": curriculum.gate_tau or 0.0,
-            "time/frames_per_s": data.numel() / iteration_time,
-            "time/collect_s": collect_time,
-            "time/update_s": update_time,
-            "time/elapsed_s": time.perf_counter() - run_start,
-            "frames": frames,
-            "iteration": iteration,
-        }
+            progress.write(f"pursuit-train: stage {curriculum.stage} at {frames} frames "
+                           f"({(time.perf_counter() - run_start) / 60.0:.1f} min), "
+                           f"promoted by {curriculum.promotion_reasons[-1]}")
+        now = time.perf_counter()
+        times.update(iteration=now - iteration_start, elapsed=now - run_start)
+        metrics = batch_metrics(data, training_tds, planned_steps, current_lr(optim), curriculum, times,
+                                frames, iteration, cfg.model.residual_scale)
         if logger is not None and iteration % cfg.logger.log_every == 0:
             logger.log_metrics(metrics, step=frames)
-        batch_success = episodes.get("episode/success", float("nan"))
-        postfix = {"stage": curriculum.stage, "success": f"{batch_success:.2f}",
-                   "fps": f"{metrics['time/frames_per_s']:.0f}"}
-        if timed:
-            bar.update(min(round(time.perf_counter() - run_start), bar.total) - bar.n)
-            postfix["frames"] = f"{frames / 1e6:.2f}M"
-        else:
-            bar.update(data.numel())
-        bar.set_postfix(postfix)
-        if metrics.get("env/nan_actions"):
-            bar.write(f"pursuit-train: iteration {iteration}: {metrics['env/nan_actions']:.0f} agent-steps "
-                      f"had a NaN action (read as 0); the policy has diverged")
+        progress.update(data.numel(), frames, metrics, now)
 
         # Checkpoint, with the episodes in flight: a resume continues them, so none is cut.
         out_of_time = deadline is not None and time.perf_counter() >= deadline
-        last = iteration >= n_iterations or out_of_time
         periodic = cfg.train.checkpoint_every > 0 and iteration % cfg.train.checkpoint_every == 0
-        if periodic or last:
-            ckpt.save_checkpoint(
-                {
-                    "iteration": iteration,
-                    "frames": frames,
-                    "baseline": cfg.baseline.name,
-                    "seed": cfg.seed,
-                    "config": OmegaConf.to_yaml(cfg, resolve=True),
-                    "compat": signature(cfg, env),
-                    "policy": ckpt.weights(policy),
-                    "critic": ckpt.weights(critic),
-                    "loss": ckpt.weights(loss_module),
-                    "optimizer": optim.state_dict(),
-                    "scheduler": scheduler.state_dict(),
-                    "curriculum": curriculum.state_dict(),
-                    "rng": ckpt.rng_state(ckpt.env_generators(env)),
-                    "episodes": ckpt.running_episodes(env, collector),
-                    "metrics": metrics,
-                },
-                checkpoint_dir,
-                iteration,
-                keep=cfg.train.keep_checkpoints,
-                periodic=periodic,
-            )
+        if periodic or out_of_time or iteration >= n_iterations:
+            state = ckpt.training_payload(cfg, iteration, frames, signature(cfg, env), policy, critic,
+                                          loss_module, optim, scheduler, curriculum, env, collector, metrics)
+            ckpt.save_checkpoint(state, checkpoint_dir, iteration, keep=cfg.train.keep_checkpoints,
+                                 periodic=periodic)
         if out_of_time:
-            print(f"pursuit-train: time limit of {cfg.train.time_limit_min} min reached at {frames} frames",
-                  file=sys.stderr)
+            say(f"time limit of {cfg.train.time_limit_min} min reached at {frames} frames")
             break
         iteration_start = time.perf_counter()
 
-    bar.close()
+    progress.close()
     collector.shutdown()
     if logger is not None:
         logger.close()
     return metrics
+
+
+def ppo_epochs(update, replay_buffer, planned_steps: int, target_kl: float | None) -> list:
+    """The batch's epochs of minibatch steps; each step's losses and diagnostics. With
+    ``algorithm.target_kl`` they stop once a minibatch's policy has moved this far from the
+    collecting one (measured before that step): torchrl's kl_approx is the k1 estimate
+    mean(log pi_old - log pi), which a minibatch can draw below zero; its magnitude is what the
+    bound reads."""
+    training_tds = []
+    for _ in range(planned_steps):
+        training_tds.append(update(replay_buffer.sample()))
+        if target_kl is not None and abs(float(training_tds[-1]["kl_approx"])) > target_kl:
+            break
+    return training_tds
+
+
+def say(line: str) -> None:
+    print(f"pursuit-train: {line}", file=sys.stderr)
 
 
 def make_update(loss_module, optim, max_grad_norm: float | None):
