@@ -113,6 +113,11 @@ class CurriculumConfig:
     promote_success: float = 0.8
     window: int = 200
     stage_frames: int = 20_000_000
+    # SPEC §7's visibility gate in training (the paper's curriculum): while a sub-env has explored
+    # no more than its stage's tau, the sighting channels read zero and the guidance ignores
+    # sightings. Evaluation never gates. false trains without it (a measured option,
+    # docs/training.md, "The visibility gate").
+    visibility_gate: bool = True
 
 
 @dataclass

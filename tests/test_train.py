@@ -273,3 +273,16 @@ def test_a_checkpoint_cuts_no_episode(tmp_path):
     before, after = last["episodes"]["env"]["game"]["step"], resumed["episodes"]["env"]["game"]["step"]
     running = after > 8  # sub-envs whose episode did not end in the resumed iteration
     assert running.any() and torch.equal(after[running], before[running] + 8)
+
+
+def test_the_visibility_gate_can_be_left_out_of_training():
+    """train.curriculum.visibility_gate=false: the training env has no VisibilityGate and its
+    guidance sees the sightings; the default keeps SPEC §7's gate."""
+    from pursuit.training.builders import make_env
+    from pursuit.transforms import VisibilityGate
+
+    for flag, gated in (("true", True), ("false", False)):
+        env = make_env(make_cfg(f"train.curriculum.visibility_gate={flag}", "env.stage=5"), 2)
+        assert any(isinstance(t, VisibilityGate) for t in env.transform) is gated
+        assert env.base_env.game.training_gate is gated
+        env.close()

@@ -42,9 +42,10 @@ def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> Transfo
     from pursuit.env import PursuitEnv  # the env and transforms are imported late: heavy, and
     from pursuit.transforms import ObservationMask, VisibilityGate  # not needed to validate a config
 
-    base = PursuitEnv(cfg.env, num_envs=num_envs, device=device, training_gate=training)
+    gated = training and bool(cfg.train.curriculum.visibility_gate)
+    base = PursuitEnv(cfg.env, num_envs=num_envs, device=device, training_gate=gated)
     transforms = []
-    if training:
+    if gated:
         transforms.append(VisibilityGate(base.gate_tau))
     transforms.append(ObservationMask(observation_blocks(cfg)))
     primer = models.make_recurrent_primer(cfg.model, base.full_observation_spec[OBS].shape[-2])

@@ -159,7 +159,7 @@ def check_compatible(payload: dict, current: dict, path: str | Path = "checkpoin
 # Everything else (lr, frames, time limit, PPO coefficients, logging) is applied on resume.
 FIXED_ON_RESUME = ("seed", "baseline", "env", "model", "algorithm.name", "algorithm.critic",
                    "algorithm.value_norm", "train.num_envs", "train.rollout_steps",
-                   "train.curriculum.start_stage")
+                   "train.curriculum.start_stage", "train.curriculum.visibility_gate")
 
 
 def resume_conflict(stored, current, path: str | Path = "checkpoint") -> None:

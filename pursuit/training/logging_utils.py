@@ -122,7 +122,7 @@ def _mean(x: torch.Tensor) -> float:
 
 
 def batch_metrics(data, training_tds: list, planned_steps: int, lr: float, curriculum, times: dict,
-                  frames: int, iteration: int, residual_scale: float) -> dict[str, float]:
+                  frames: int, iteration: int, residual_scale: float, gated: bool = True) -> dict[str, float]:
     """Every metric of one training batch: its episodes, reward terms, NaN actions, the update's
     losses and diagnostics (means over its minibatch steps), exploration, curriculum and timing."""
     losses = torch.stack(training_tds).float().mean()
@@ -136,7 +136,7 @@ def batch_metrics(data, training_tds: list, planned_steps: int, lr: float, curri
         **exploration_metrics(data, residual_scale),
         "curriculum/stage": curriculum.stage,
         "curriculum/recent_success": curriculum.success_rate,
-        "curriculum/gate_tau": curriculum.gate_tau or 0.0,
+        "curriculum/gate_tau": (curriculum.gate_tau or 0.0) if gated else 0.0,  # 0: no gate
         "time/frames_per_s": data.numel() / times["iteration"],
         "time/collect_s": times["collect"],
         "time/update_s": times["update"],

@@ -139,7 +139,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         now = time.perf_counter()
         times.update(iteration=now - iteration_start, elapsed=now - run_start)
         metrics = batch_metrics(data, training_tds, planned_steps, current_lr(optim), curriculum, times,
-                                frames, iteration, cfg.model.residual_scale)
+                                frames, iteration, cfg.model.residual_scale,
+                                gated=cfg.train.curriculum.visibility_gate)
         if logger is not None and iteration % cfg.logger.log_every == 0:
             logger.log_metrics(metrics, step=frames)
         progress.update(data.numel(), frames, metrics, now)
