@@ -14,7 +14,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	# torch first and by exact version, so pip takes the CPU build on disk and never a CUDA one.
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[dev,export,launchers]"
+	# editable_mode=compat: the clone's folder on sys.path, so that Hydra's plugin scan (pkgutil over
+	# the hydra_plugins namespace) finds hydra_plugins/pursuit_sweeper; the default editable finder
+	# imports it but cannot list it.
+	$(PY) -m pip install -q -e ".[dev,export,launchers,sweep]" --config-settings editable_mode=compat
 	touch $(STAMP)
 
 # The main job, ~9 minutes on one core (9.5 measured 2026-12-17, with the setup check): (1) train
@@ -42,7 +45,7 @@ demo: $(STAMP)
 	@echo "      and $(OUT)/report/report.md (shipped OURS-LITE and APF+PN, Stage 5); episodes in $(OUT)/render"
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check pursuit tests benchmarks launch
+	$(VENV)/bin/ruff check pursuit tests benchmarks launch hydra_plugins
 
 test: $(STAMP) lint
 	$(PY) -m pytest -q

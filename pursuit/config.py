@@ -153,6 +153,10 @@ class TrainConfig:
     # Off by default: it costs a compile at start-up and the gain depends on the machine
     # (docs/performance.md, "torch.compile"); nothing else changes with it.
     compile: bool = False
+    # The metric of the last iteration that the app returns and writes to <run dir>/objective.json:
+    # what a sweep maximises (docs/sweeps.md). Any key of the train log, e.g. episode/success (the
+    # last batch's finished episodes) or curriculum/recent_success (the last `window` episodes).
+    objective: str = "curriculum/recent_success"
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
 
 

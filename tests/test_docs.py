@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md")), *sorted((ROOT / "benchmarks").glob("*.md"))]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md")),
+        *sorted((ROOT / "benchmarks").glob("*.md"))]
 PATH = re.compile(r"(?<![\w/.-])(pursuit/[\w/]+\.py)")
 DOTTED = re.compile(r"`(pursuit(?:\.\w+)+)")
 
@@ -62,7 +63,7 @@ def test_the_checks_can_fail():
 
 
 @pytest.mark.parametrize("command", ["pursuit-train", "pursuit-eval", "pursuit-report", "pursuit-render",
-                                     "pursuit-export", "pursuit-map"])
+                                     "pursuit-export", "pursuit-map", "pursuit-sweep"])
 def test_every_readme_command_answers_help(command):
     assert f"`{command}" in (ROOT / "README.md").read_text() or command in (ROOT / "README.md").read_text()
     proc = subprocess.run([str(Path(sys.executable).parent / command), "--help"], capture_output=True,

@@ -64,6 +64,7 @@ def test_no_import_circles():
 # import nothing of the pipeline; `pursuit.config` is the Hydra schema over the env's config.
 LAYERS = {
     "pursuit": 0, "pursuit.errors": 0, "pursuit.cli_args": 0, "pursuit.devices": 0, "pursuit.extras": 0,
+    "pursuit.choices": 0,
     "pursuit.world": 1,
     "pursuit.env": 2, "pursuit.transforms": 2, "pursuit.baselines": 2,
     "pursuit.config": 3,
@@ -76,6 +77,7 @@ COMMANDS = {
     "pursuit-map": "pursuit.world.map", "pursuit-train": "pursuit.training.train",
     "pursuit-export": "pursuit.training.export", "pursuit-eval": "pursuit.evaluation.eval",
     "pursuit-report": "pursuit.reporting.report", "pursuit-render": "pursuit.reporting.render",
+    "pursuit-sweep": "pursuit.reporting.sweep",
 }  # fmt: skip
 
 

@@ -29,7 +29,7 @@ def installed(tmp_path_factory):
     # Built from a copy of what a clone holds, so no build/ folder lands in the repository and no
     # stale file of an earlier build can reach the wheel.
     src = tmp_path_factory.mktemp("src")
-    for name in ("pursuit", "conf"):
+    for name in ("pursuit", "conf", "hydra_plugins"):
         shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(REPO / name, src / name)
@@ -43,9 +43,11 @@ def installed(tmp_path_factory):
     return wheel, site
 
 
-def test_the_wheel_holds_every_config(installed):
+def test_the_wheel_holds_every_config_and_the_sweeper(installed):
     wheel, _ = installed
     names = set(zipfile.ZipFile(wheel).namelist())
+    assert "hydra_plugins/pursuit_sweeper/resumable_optuna.py" in names
+    assert "hydra_plugins/__init__.py" not in names  # a namespace package, shared with other plugins
     conf = REPO / "conf"
     expected = {f"pursuit/conf/{p.relative_to(conf).as_posix()}" for p in conf.rglob("*.yaml")}
     assert expected and expected <= names, sorted(expected - names)

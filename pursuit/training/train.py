@@ -13,6 +13,8 @@ the critic builder and the loss class, both chosen by config.
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import random
 import sys
@@ -24,6 +26,7 @@ import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import HydraException
+from hydra.types import RunMode
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 from torchrl.collectors import Collector
@@ -34,6 +37,7 @@ from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
 from pursuit.devices import resolve_device
+from pursuit.extras import MissingExtraError
 from pursuit.training import checkpoint as ckpt
 from pursuit.training.builders import (
     config_from_yaml,
@@ -228,16 +232,31 @@ CONF_DIR = str(CONF_PATH)  # Hydra takes a str; pursuit.config.CONF_DIR is the o
 
 @hydra.main(version_base=None, config_path=CONF_DIR, config_name="config")
 def _hydra_main(cfg: DictConfig) -> float:
+    hydra_cfg = HydraConfig.get()
     try:
-        metrics = train(cfg, HydraConfig.get().runtime.output_dir)
+        metrics = train(cfg, hydra_cfg.runtime.output_dir)
     except Exception as exc:
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            # A job of a sweep: its launcher records the failure (a search records the trial as
+            # failed and goes on); a plain multirun reports it on one line in main().
+            raise
         # Exit here rather than let Hydra report a failed job: it would add its own line first.
         if is_bad_input(exc):
             exit_with(exc)
         if isinstance(exc, OSError):
             exit_with(OutputError(os_error_line(exc)))
         raise
-    return float(metrics.get("episode/success", float("nan")))
+    return objective(cfg, metrics, hydra_cfg.runtime.output_dir)
+
+
+def objective(cfg: DictConfig, metrics: dict, output_dir: str | Path) -> float:
+    """The number the app returns, what a sweep maximises: ``train.objective``, a metric of the
+    run's last iteration (NaN when the run did not log it, which a search records as failed);
+    written to ``objective.json`` in the run dir."""
+    value = float(metrics.get(cfg.train.objective, float("nan")))
+    text = json.dumps({"key": cfg.train.objective, "value": value if math.isfinite(value) else None})
+    (Path(output_dir) / "objective.json").write_text(text + "\n")
+    return value
 
 
 def is_bad_input(exc: BaseException) -> bool:
@@ -250,7 +269,19 @@ def is_bad_input(exc: BaseException) -> bool:
 
 def exit_with(exc: BaseException) -> None:
     """Print the error on one line (the CLIs' one error path) and exit with code 2."""
+    if "hydra/sweeper" in str(exc) and not _sweep_extra_installed():
+        exc = MissingExtraError("a search (hydra/sweeper=pursuit_optuna, +sweep=...) needs the optional "
+                                "'sweep' extra (optuna is not installed); install it with "
+                                "pip install 'pursuit[sweep]' (or pip install -e '.[sweep]' in a clone)")
     sys.exit(print_error("pursuit-train: error", exc))
+
+
+def _sweep_extra_installed() -> bool:
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def main() -> None:
