@@ -4,6 +4,8 @@ traceback, and a fuzz test draws settings at random."""
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 import os
 import subprocess
@@ -23,7 +25,6 @@ from pursuit.evaluation.config import EvalConfigError, resolve_counts
 from pursuit.world import cache
 
 CONF = str(pc.CONF_DIR)
-BIN = Path(sys.executable).parent
 
 
 def make(*overrides):
@@ -110,11 +111,12 @@ def test_a_folder_given_as_a_map_is_called_a_folder(tmp_path):
         load_map(str(tmp_path))  # it said "does not exist"
 
 
-def test_map_out_under_a_file_says_so(tmp_path):
-    proc = subprocess.run([str(BIN / "pursuit-map"), "save", "tiny", "--out", "/dev/null/x.npz"],
-                          capture_output=True, text=True, timeout=120)
-    line = one_line(proc.stderr)
-    assert proc.returncode == 2 and "/dev/null" in line and "File exists" not in line
+def test_map_out_under_a_file_says_so(capsys):
+    from pursuit.world.map import main
+
+    code = main(["save", "tiny", "--out", "/dev/null/x.npz"])
+    line = one_line(capsys.readouterr().err)
+    assert code == 2 and "/dev/null" in line and "File exists" not in line
     assert "a file stands where a folder is needed" in line
 
 
@@ -127,39 +129,51 @@ def blocked(tmp_path) -> Path:
     return wall / "out"
 
 
-def _cli(*args, env=None, timeout=300):
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline", **(env or {})}
-    return subprocess.run([str(BIN / args[0]), *args[1:]], capture_output=True, text=True,
-                          timeout=timeout, env=env)
+def _in_process(main, argv, monkeypatch, prog) -> int:
+    monkeypatch.setattr(sys, "argv", [prog, *argv])
+    try:
+        return main(argv) if prog != "pursuit-train" else main()
+    except SystemExit as exit_:
+        return int(exit_.code or 0)
 
 
-def test_unwritable_output_folders_are_one_line_in_every_command(blocked, tmp_path):
+def test_unwritable_output_folders_are_one_line_in_every_command(blocked, tmp_path, monkeypatch, capsys):
+    from pursuit.evaluation.eval import main as eval_main
+    from pursuit.reporting.render import main as render_main
+    from pursuit.reporting.report import main as report_main
+    from pursuit.training.export import main as export_main
+    from pursuit.training.train import main as train_main
     from tests.test_export import save_untrained_checkpoint
 
     run = tmp_path / "run"
     save_untrained_checkpoint(run, "model.actor_cells=[16]")
-    procs = {
-        "train": _cli("pursuit-train", "+experiment=tiny", f"hydra.run.dir={blocked}"),
-        "eval": _cli("pursuit-eval", "baseline=apf_pn", "episodes=1", "seeds=1", "env.map=tiny",
-                     f"hydra.run.dir={blocked}"),
-        "render": _cli("pursuit-render", "baseline=apf_pn", "map=tiny", "env.max_steps=5", f"out={blocked}"),
-        "export": _cli("pursuit-export", f"checkpoint={run}", f"out={blocked}"),
-        "report": _cli("pursuit-report", str(tmp_path), "--out", str(blocked)),
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
+    commands = {
+        "pursuit-train": (train_main, ["+experiment=tiny", f"hydra.run.dir={blocked}"]),
+        "pursuit-eval": (eval_main, ["baseline=apf_pn", "episodes=1", "seeds=1", "env.map=tiny",
+                                     f"hydra.run.dir={blocked}"]),
+        "pursuit-render": (render_main, ["baseline=apf_pn", "map=tiny", "env.max_steps=5", f"out={blocked}"]),
+        "pursuit-export": (export_main, [f"checkpoint={run}", f"out={blocked}"]),
+        "pursuit-report": (report_main, [str(tmp_path), "--out", str(blocked)]),
     }
-    for name, proc in procs.items():
-        line = one_line(proc.stderr)
-        assert proc.returncode == 2 and "cannot write" in line and str(blocked.parent) in line, (name, line)
+    for prog, (main, argv) in commands.items():
+        capsys.readouterr()
+        code = _in_process(main, argv, monkeypatch, prog)
+        line = one_line(capsys.readouterr().err)
+        assert code == 2 and "cannot write" in line and str(blocked.parent) in line, (prog, line)
 
 
-def test_an_unwritable_cache_folder_names_its_variable(blocked, monkeypatch):
+def test_an_unwritable_cache_folder_names_its_variable(blocked, monkeypatch, capsys):
     monkeypatch.setenv("PURSUIT_CACHE_DIR", str(blocked))
     with pytest.raises(cache.CacheDirError) as info:
         cache.cache_dir()
     assert "PURSUIT_CACHE_DIR" in one_line(str(info.value))
-    proc = _cli("pursuit-eval", "baseline=apf_pn", "episodes=1", "seeds=1", "env.map=tiny",
-                "tracker.backend=none", f"hydra.run.dir={blocked.parent.parent / 'ev'}",
-                env={"PURSUIT_CACHE_DIR": str(blocked)})
-    assert proc.returncode == 2 and "set PURSUIT_CACHE_DIR to a writable folder" in one_line(proc.stderr)
+    from pursuit.evaluation.eval import run_app
+
+    capsys.readouterr()
+    rc = run_app(["baseline=apf_pn", "episodes=1", "seeds=1", "env.map=tiny", "tracker.backend=none",
+                  f"hydra.run.dir={blocked.parent.parent / 'ev'}"])
+    assert rc == 2 and "set PURSUIT_CACHE_DIR to a writable folder" in one_line(capsys.readouterr().err)
 
 
 @pytest.mark.parametrize("device", ["tpu9", "cuda", "cuda:7"])
@@ -245,6 +259,11 @@ INT_TRAIN_KEYS = {"train.num_envs", "train.rollout_steps", "train.total_frames",
                   "train.minibatch_size", "train.curriculum.window"}
 
 
+@functools.cache
+def _tiny_cfg():
+    return make("+experiment=tiny")
+
+
 @settings(max_examples=60, deadline=None)
 @given(key=st.sampled_from(TRAIN_KEYS), value=VALUES)
 def test_fuzz_train_settings_are_accepted_inside_their_range_or_refused_in_one_line(key, value):
@@ -252,7 +271,7 @@ def test_fuzz_train_settings_are_accepted_inside_their_range_or_refused_in_one_l
         if not math.isfinite(value) or abs(value) > 1e12:
             return
         value = int(value)
-    cfg = make("+experiment=tiny")
+    cfg = copy.deepcopy(_tiny_cfg())
     node = cfg
     *parents, leaf = key.split(".")
     for part in parents:

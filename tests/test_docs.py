@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import re
-import subprocess
 import sys
 from pathlib import Path
 
@@ -62,10 +61,21 @@ def test_the_checks_can_fail():
     assert resolves("pursuit.world.maps.load_map") and resolves("pursuit.training")
 
 
-@pytest.mark.parametrize("command", ["pursuit-train", "pursuit-eval", "pursuit-report", "pursuit-render",
-                                     "pursuit-export", "pursuit-map", "pursuit-sweep"])
-def test_every_readme_command_answers_help(command):
-    assert f"`{command}" in (ROOT / "README.md").read_text() or command in (ROOT / "README.md").read_text()
-    proc = subprocess.run([str(Path(sys.executable).parent / command), "--help"], capture_output=True,
-                          text=True, timeout=120)
-    assert proc.returncode == 0 and proc.stdout.strip(), proc.stderr[-2000:]
+COMMANDS = {"pursuit-train": "pursuit.training.train", "pursuit-eval": "pursuit.evaluation.eval",
+            "pursuit-report": "pursuit.reporting.report", "pursuit-render": "pursuit.reporting.render",
+            "pursuit-export": "pursuit.training.export", "pursuit-map": "pursuit.world.map",
+            "pursuit-sweep": "pursuit.reporting.sweep"}
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_every_readme_command_answers_help(command, monkeypatch, capsys):
+    """In this process (the console scripts' module:main mapping is checked in test_imports): the
+    command's main with --help prints its help and exits 0."""
+    assert command in (ROOT / "README.md").read_text()
+    main = importlib.import_module(COMMANDS[command]).main
+    monkeypatch.setattr(sys, "argv", [command, "--help"])
+    try:
+        code = main(["--help"]) if command not in ("pursuit-train",) else main()
+    except SystemExit as exit_:
+        code = exit_.code
+    assert code in (0, None) and capsys.readouterr().out.strip()
