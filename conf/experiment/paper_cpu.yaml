@@ -7,6 +7,7 @@
 # its frame count, minutes and cause.
 defaults:
   - override /logger: csv
+  - override /model: gru  # the paper's recurrent actor: it climbs within the budget (docs/training.md)
 
 train:
   time_limit_min: 0
