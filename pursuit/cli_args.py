@@ -77,6 +77,20 @@ def print_error(prog: str, err: BaseException) -> int:
     return 2
 
 
+def one_line_errors(prog: str, body: Callable[[], str]) -> int:
+    """Run ``body`` (returns the line to print); a `PursuitError` or an `OSError` becomes one line
+    after ``prog: `` on stderr and exit code 2. For the argparse commands."""
+    try:
+        message = body()
+    except PursuitError as err:
+        return print_error(prog, err)
+    except OSError as err:
+        print(f"{prog}: {os_error_line(err)}", file=sys.stderr)
+        return 2
+    print(message)
+    return 0
+
+
 def run_cli(prog: str, doc: str, argv: list[str] | None, body: Callable[[list[str]], str],
             missing_extra: str | None = None) -> int:
     """The shared ``main`` of the small apps: ``--help`` prints ``doc``; ``body(argv)`` does the work

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pursuit.cli_args import os_error_line
+from pursuit.cli_args import one_line_errors
 from pursuit.errors import PursuitError
 from pursuit.evaluation import metrics
 from pursuit.evaluation.config import SUITES
@@ -231,21 +231,16 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_episodes:
         overrides = {} if args.episode_steps is None else {"max_steps": args.episode_steps}
         episodes = {"map_name": args.episode_map, "env_overrides": overrides}
-    try:
+
+    def body() -> str:
         report = write_report(
             args.runs, args.out, n_boot=args.n_boot, ci=args.ci, tracker=args.tracker, episodes=episodes
         )
         archived = archive_runs(find_runs(args.runs), args.archive) if args.archive else []
-    except (ReportError, metrics.EpisodeTableError) as err:
-        print(f"pursuit-report: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
-        print(f"pursuit-report: {os_error_line(err)}", file=sys.stderr)
-        return 2
-    print(f"wrote {report.markdown} ({len(report.plots)} plots) and {report.marl_eval}")
-    if archived:
-        print(f"archived {len(archived)} runs in {args.archive}")
-    return 0
+        line = f"wrote {report.markdown} ({len(report.plots)} plots) and {report.marl_eval}"
+        return line + (f"\narchived {len(archived)} runs in {args.archive}" if archived else "")
+
+    return one_line_errors("pursuit-report", body)
 
 
 if __name__ == "__main__":

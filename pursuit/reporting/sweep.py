@@ -15,7 +15,7 @@ import math
 import sys
 from pathlib import Path
 
-from pursuit.cli_args import os_error_line
+from pursuit.cli_args import one_line_errors
 from pursuit.errors import PursuitError
 
 
@@ -125,16 +125,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("sweep_dir", help="the hydra.sweep.dir of a hydra/sweeper=pursuit_optuna sweep")
     parser.add_argument("--out", default=None, help="output folder (default: SWEEP_DIR/sweep_report)")
     args = parser.parse_args(argv)
-    try:
+
+    def body() -> str:
         md, png = write_sweep_report(args.sweep_dir, args.out)
-    except PursuitError as err:
-        print(f"pursuit-sweep: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
-        print(f"pursuit-sweep: {os_error_line(err)}", file=sys.stderr)
-        return 2
-    print(f"pursuit-sweep: wrote {md} and {png}")
-    return 0
+        return f"pursuit-sweep: wrote {md} and {png}"
+
+    return one_line_errors("pursuit-sweep", body)
 
 
 if __name__ == "__main__":
