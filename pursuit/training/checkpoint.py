@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from pursuit.errors import PursuitError
-from pursuit.world.cache import atomic_torch_save, torch_load_problem
+from pursuit.world.cache import atomic_torch_save, feed_content, torch_load_problem
 
 FORMAT_VERSION = 3  # 2: with a digest; 3: with the running episodes
 READABLE_FORMATS = (1, 2, 3)
@@ -80,26 +80,9 @@ def _iteration_of(path: Path) -> float:
 
 def payload_digest(payload: dict) -> str:
     """SHA-256 hex digest of a checkpoint's content: every key path, tensor (dtype, shape, bytes)
-    and plain value, in sorted key order; the ``digest`` entry itself is left out."""
+    and plain value, in sorted key order (`feed_content`); the ``digest`` entry itself is left out."""
     h = hashlib.sha256()
-
-    def feed(path: str, value) -> None:
-        if isinstance(value, torch.Tensor):
-            t = value.detach().cpu().contiguous()
-            h.update(f"{path}:{t.dtype}:{tuple(t.shape)}:".encode())
-            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-        elif isinstance(value, dict):
-            for key in sorted(value, key=repr):
-                if not (path == "" and key == "digest"):
-                    feed(f"{path}/{key!r}", value[key])
-        elif isinstance(value, list | tuple):
-            h.update(f"{path}:{type(value).__name__}{len(value)}:".encode())
-            for i, item in enumerate(value):
-                feed(f"{path}[{i}]", item)
-        else:
-            h.update(f"{path}={value!r};".encode())
-
-    feed("", payload)
+    feed_content(payload, h.update, skip_root=("digest",))
     return h.hexdigest()
 
 

@@ -121,29 +121,40 @@ TABLE_FORMAT = "pursuit-table-1"
 _VERIFIED: set[tuple[str, int, int]] = set()  # (path, size, mtime_ns) checked in this process
 
 
-def content_checksum(obj) -> int:
-    """CRC-32 over ``obj``'s structure and content: every key path, tensor (dtype, shape, bytes)
-    and plain value, in key order."""
-    crc = 0
+def feed_content(obj, update, skip_root: tuple = ()) -> None:
+    """Feed ``obj``'s structure and content to ``update(bytes)``: every key path, tensor (dtype,
+    shape, bytes) and plain value, dict keys in sorted order; top-level keys in ``skip_root`` are
+    left out. The one walk behind the tables' checksum and the checkpoints' digest."""
 
     def feed(path: str, value) -> None:
-        nonlocal crc
         if isinstance(value, torch.Tensor):
             t = value.detach().cpu().contiguous()
-            crc = zlib.crc32(f"{path}:{t.dtype}:{tuple(t.shape)}:".encode(), crc)
+            update(f"{path}:{t.dtype}:{tuple(t.shape)}:".encode())
             if t.numel():
-                crc = zlib.crc32(memoryview(t.reshape(-1).view(torch.uint8).numpy()), crc)
+                update(memoryview(t.reshape(-1).view(torch.uint8).numpy()))
         elif isinstance(value, dict):
             for key in sorted(value, key=repr):
-                feed(f"{path}/{key!r}", value[key])
+                if not (path == "" and key in skip_root):
+                    feed(f"{path}/{key!r}", value[key])
         elif isinstance(value, list | tuple):
-            crc = zlib.crc32(f"{path}:{type(value).__name__}{len(value)}:".encode(), crc)
+            update(f"{path}:{type(value).__name__}{len(value)}:".encode())
             for i, item in enumerate(value):
                 feed(f"{path}[{i}]", item)
         else:
-            crc = zlib.crc32(f"{path}={value!r};".encode(), crc)
+            update(f"{path}={value!r};".encode())
 
     feed("", obj)
+
+
+def content_checksum(obj) -> int:
+    """CRC-32 over ``obj``'s structure and content (:func:`feed_content`)."""
+    crc = 0
+
+    def update(data) -> None:
+        nonlocal crc
+        crc = zlib.crc32(data, crc)
+
+    feed_content(obj, update)
     return crc
 
 
