@@ -95,6 +95,9 @@ class ModelConfig:
     prior_form: str = "action"
     residual_scale: float = 1.0  # action units: the residual's bound on each axis
     explore_std: float = 0.2  # action units: the sampling std of the action form, constant
+    # > 0: the action form's std is learned (one log-std per axis, from explore_std) and held at or
+    # above this floor; 0: explore_std stays constant.
+    min_std: float = 0.0
     # The action form's likelihood: "normal" (the sampled value, clipped by the env) or "clipped"
     # (models.ClippedNormal: the clipped value and its censored likelihood).
     action_likelihood: str = "normal"
@@ -339,6 +342,10 @@ def validate(cfg) -> None:
     _choice(cfg, "model.action_likelihood", choices.ACTION_LIKELIHOODS)
     _positive(cfg, "model.residual_scale")
     _positive(cfg, "model.explore_std")
+    if not 0 <= cfg.model.min_std <= cfg.model.explore_std:
+        raise ConfigError(f"model.min_std={cfg.model.min_std} must lie in [0, model.explore_std="
+                          f"{cfg.model.explore_std}]: the learned std starts at explore_std and is held "
+                          f"at or above min_std (0 keeps the std constant)")
     if cfg.model.guidance_prior and "guidance" not in observation_blocks(cfg):
         raise ConfigError("model.guidance_prior=true needs the guidance block in the actor's observation; "
                           "add it to baseline.blocks or set model.guidance_prior=false")

@@ -153,6 +153,31 @@ def test_residual_action_form_explores_the_configured_std_on_a_saturated_axis():
     torch.testing.assert_close(noise.mean(dim=(0, 1)), torch.zeros(4), atol=0.01, rtol=0)
 
 
+def test_a_learned_std_starts_at_explore_std_moves_with_its_gradient_and_stops_at_its_floor():
+    """model.min_std > 0: one log-std per axis, a parameter of the actor, starting at
+    explore_std; a gradient step that lowers the log-likelihood of wide samples shrinks it, and
+    the std handed to the distribution never goes under min_std."""
+    from pursuit.training.models import GuidancePrior
+
+    torch.manual_seed(0)
+    prior = GuidancePrior(slice(41, 44), (8.0, 4.0, 3.0), yaw_gain=2.0)
+    actor = make_actor(model_cfg(explore_std=0.2, min_std=0.05), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
+    log_std = [p for n, p in actor.named_parameters() if n.endswith("log_std")]
+    assert len(log_std) == 1 and log_std[0].shape == (4,)
+    td = obs_td(256)
+    out = actor(td.clone())
+    torch.testing.assert_close(out["agents", "scale"], torch.full((256, N_AGENTS, 4), 0.2))
+    # samples right at the mean: their likelihood rises as the std shrinks
+    dist = actor.get_dist(td.clone())
+    (-dist.log_prob(out["agents", "loc"].detach()).mean()).backward()
+    assert (log_std[0].grad > 0).all()  # descending the loss lowers the log-std
+    with torch.no_grad():
+        log_std[0].fill_(-10.0)
+    assert torch.equal(actor(td.clone())["agents", "scale"], torch.full((256, N_AGENTS, 4), 0.05))
+    constant = make_actor(model_cfg(explore_std=0.2), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
+    assert not any(n.endswith("log_std") for n, _ in constant.named_parameters())
+
+
 def test_the_clipped_likelihood_is_the_censored_normal_of_the_executed_action():
     """models.ClippedNormal (model.action_likelihood=clipped): samples are clipped to [-1, 1], a
     sample at a bound carries the Normal's mass beyond it, an interior one the Normal's density

@@ -80,16 +80,27 @@ class ResidualCommand(nn.Module):
     on every axis, a saturated one included (the env clips the action to [-1, 1], as CleanRL's PPO
     does, so the stored action and its log-probability are the sampled ones). The std is a constant
     of the config, state-independent, so it cannot collapse. With the head's last layer at zero an
-    untrained actor's greedy action is the command exactly, i.e. GUIDANCE."""
+    untrained actor's greedy action is the command exactly, i.e. GUIDANCE.
 
-    def __init__(self, prior: GuidancePrior, residual_scale: float, explore_std: float):
+    ``min_std`` > 0 (``model.min_std``) makes the std learned instead: one state-independent
+    log-std per action axis, starting at ``explore_std`` and held at or above ``min_std`` (the
+    gradient stops at the floor), as PPO's usual Gaussian head does without the floor."""
+
+    def __init__(self, prior: GuidancePrior, residual_scale: float, explore_std: float,
+                 min_std: float = 0.0, action_dim: int = 4):
         super().__init__()
         self.prior = prior
         self.residual_scale = float(residual_scale)
-        self.register_buffer("std", torch.tensor(float(explore_std)))
+        self.min_std = float(min_std)
+        if self.min_std > 0:
+            self.log_std = nn.Parameter(torch.full((action_dim,), math.log(float(explore_std))))
+        else:
+            self.register_buffer("std", torch.tensor(float(explore_std)))
 
     def forward(self, observation: torch.Tensor, net: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         loc = self.prior.command(observation) + self.residual_scale * torch.tanh(net)
+        if self.min_std > 0:
+            return loc, self.log_std.exp().clamp_min(self.min_std).expand_as(loc)
         return loc, self.std.expand_as(loc)
 
 
@@ -167,7 +178,8 @@ def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu"
             mlp.params[last].zero_()
         head = TensorDictModule(mlp, in_keys=[head_key], out_keys=[RESIDUAL])
         tail = TensorDictModule(
-            ResidualCommand(prior, model_cfg.residual_scale, model_cfg.explore_std).to(device),
+            ResidualCommand(prior, model_cfg.residual_scale, model_cfg.explore_std, model_cfg.min_std,
+                            action_dim).to(device),
             in_keys=[OBS, RESIDUAL], out_keys=[LOC, SCALE],
         )
     else:
