@@ -87,7 +87,10 @@ class ModelConfig:
     init_std: float = 1.0  # actor's Normal std (before the tanh) at initialisation
     # Residual actor: add the guidance-following command (models.GuidancePrior) to the loc.
     guidance_prior: bool = False
-    prior_yaw_gain: float = 2.0  # action units per radian between heading and guidance
+    # Action units of yaw rate per radian between heading and guidance. 0 (since 2026-12-22): the
+    # prior holds its heading, so its body-frame command means the same under any action delay
+    # (docs/planner.md, "Delay"); checkpoints before then store 2.0.
+    prior_yaw_gain: float = 0.0
     # The residual actor's form (models.make_actor; SPEC §10). "action": mean = command +
     # residual_scale * tanh(net), a Normal of std explore_std in action units, the env clipping
     # to [-1, 1]; "pre_tanh": the earlier form, the command's atanh added to a TanhNormal's loc
