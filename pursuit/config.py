@@ -159,6 +159,13 @@ class TrainConfig:
     # Off by default: it costs a compile at start-up and the gain depends on the machine
     # (docs/performance.md, "torch.compile"); nothing else changes with it.
     compile: bool = False
+    # The PPO update's loss forward under torch.autocast in bfloat16 (its matrix products in bf16,
+    # the distributions' and losses' reductions in float32 as autocast keeps them), only where the
+    # device has bf16 instructions (devices.native_bf16: AVX512-BF16 or AMX CPUs, CUDA GPUs that
+    # support it); elsewhere the run says so in one line and stays in float32. Off by default: the
+    # project's CPU has no bf16 instructions, so its effect on learning is not measured
+    # (docs/performance.md, "bf16").
+    update_dtype: str = "float32"
     # The metric of the last iteration that the app returns and writes to <run dir>/objective.json:
     # what a sweep maximises (docs/sweeps.md). Any key of the train log, e.g. episode/success (the
     # last batch's finished episodes) or curriculum/recent_success (the last `window` episodes).
@@ -335,6 +342,7 @@ def validate(cfg) -> None:
     if cfg.algorithm.target_kl is not None:
         _positive(cfg, "algorithm.target_kl")
     _choice(cfg, "model.name", choices.MODELS)
+    _choice(cfg, "train.update_dtype", choices.UPDATE_DTYPES)
     _choice(cfg, "model.activation", choices.ACTIVATIONS)
     if not cfg.model.actor_cells or not cfg.model.critic_cells or min(
         [*cfg.model.actor_cells, *cfg.model.critic_cells]

@@ -31,3 +31,19 @@ def resolve_device(name: str, key: str = "device") -> torch.device:
     elif device.type not in ("cpu", "cuda", "mps"):
         raise DeviceError(f"{key}={name}: pursuit runs on cpu, cuda or mps; use one of them")
     return device
+
+
+def native_bf16(device: torch.device) -> tuple[bool, str]:
+    """Whether ``device`` runs bfloat16 matrix products in hardware, and what was found. A CPU
+    without AVX512-BF16 or AMX emulates them (on the project's AVX2 CPU a bf16 product of the
+    update's shapes took 15x its float32 time: benchmarks/update_limit.py)."""
+    if device.type == "cuda":
+        ok = torch.cuda.is_bf16_supported()
+        return ok, f"{torch.cuda.get_device_name(device)} {'supports' if ok else 'does not support'} bf16"
+    if device.type == "cpu":
+        avx512_bf16, amx = torch.cpu._is_avx512_bf16_supported(), torch.cpu._is_amx_tile_supported()
+        found = ", ".join(n for n, on in (("AVX512-BF16", avx512_bf16), ("AMX", amx)) if on)
+        return avx512_bf16 or amx, (f"this CPU has {found}" if found else
+                                    f"this CPU has neither AVX512-BF16 nor AMX (torch sees "
+                                    f"{torch.backends.cpu.get_cpu_capability()})")
+    return False, f"bf16 autocast is not used on {device.type}"

@@ -3,6 +3,8 @@ It must act as a residual actor whose network outputs zero acts, and evaluate li
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -21,31 +23,51 @@ from pursuit.training.models import GuidancePrior, make_actor
 ENV = OmegaConf.structured(EnvConfig)
 
 
-def test_commands_are_the_hand_computed_prior():
+@pytest.mark.parametrize("yaw_gain", [0.0, 2.0])
+def test_commands_are_the_hand_computed_prior(yaw_gain):
     """g = (0.6, 0, 0.8) -> 8 g = (4.8, 0, 6.4) m/s, scaled to the 3 m/s v_z bound -> (0.28125, 0, 1)
-    of the bounds; g = (0, 1, 0) -> (0, 1, 0) and a full-rate turn; g = 0 -> no command."""
-    policy = make_guidance_policy(ENV, PROFILES["lite"])
+    of the bounds; g = (0, 1, 0) -> (0, 1, 0) and, at the yaw gain of the runs before 2026-12-22, a
+    full-rate turn (the default holds the heading); g = 0 -> no command."""
+    policy = make_guidance_policy(ENV, PROFILES["lite"], yaw_gain=yaw_gain)
     td = obs_td(3)
     td["agents", "observation"][..., 41:44] = torch.tensor(
         [[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
     ).unsqueeze(1)
     action = policy(td)["agents", "action"]
-    expected = torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    expected = torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, min(yaw_gain, 1.0)], [0.0, 0.0, 0.0, 0.0]])
     torch.testing.assert_close(action, expected.unsqueeze(1).expand(3, N_AGENTS, 4), atol=1e-5, rtol=0)
 
 
-def test_it_is_the_greedy_action_of_an_untrained_residual_actor():
+def test_the_default_prior_holds_its_heading_and_old_checkpoints_keep_their_turn():
+    """GUIDANCE (the scripted row, built from the config's defaults) commands no yaw rate whatever
+    the guidance's azimuth; a checkpoint's stored config of before 2026-12-22 keeps its 2.0."""
+    from pursuit.baselines.registry import SCRIPTED
+    from pursuit.evaluation.policies import scripted_config
+
+    cfg = scripted_config("guidance", "lite")
+    assert cfg.model.prior_yaw_gain == 0.0
+    policy = SCRIPTED["guidance"].make(None, ENV, cfg)
+    td = obs_td(64)
+    td["agents", "observation"][..., 41:44] = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
+    action = policy(td)["agents", "action"]
+    assert torch.equal(action[..., 3], torch.zeros(64, N_AGENTS)) and action[..., :3].abs().amax() > 0.5
+    stored = OmegaConf.load(Path(__file__).parents[1] / "models/2026-12-21-gru/ours_lite_s0/config.yaml")
+    assert stored.model.prior_yaw_gain == 2.0
+
+
+@pytest.mark.parametrize("yaw_gain", [0.0, 2.0])
+def test_it_is_the_greedy_action_of_an_untrained_residual_actor(yaw_gain):
     """As built, before any training step (the action form's head starts at zero), for random
     observations: exactly GUIDANCE, so a run starts from the scripted row it is read against."""
     torch.manual_seed(0)
-    prior = GuidancePrior(slice(41, 44), tuple(ENV.max_speed), yaw_gain=2.0)
+    prior = GuidancePrior(slice(41, 44), tuple(ENV.max_speed), yaw_gain=yaw_gain)
     actor = make_actor(model_cfg(), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
     td = obs_td(64)
     guidance = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
     td["agents", "observation"][..., 41:44] = guidance
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         residual = actor(td.clone())["agents", "action"]
-    follower = make_guidance_policy(ENV, PROFILES["lite"])(td.clone())["agents", "action"]
+    follower = make_guidance_policy(ENV, PROFILES["lite"], yaw_gain)(td.clone())["agents", "action"]
     torch.testing.assert_close(follower, residual, atol=0, rtol=0)
     assert follower.abs().amax() > 0.5  # the commands are not all zero
 

@@ -4,7 +4,8 @@ The learned baselines of ``+experiment=paper_cpu`` are residual actors (``model.
 their loc is the guidance-following command of ``GuidancePrior`` (below) plus the network's
 output. This policy is that command with the network's output at zero, i.e. what an untrained
 residual actor does greedily: fly along the pursuer's own body-frame guidance direction at the
-highest speed the bounds allow and turn toward it. It reads only the OURS-LITE observation's
+highest speed the bounds allow, holding its heading (``model.prior_yaw_gain`` 0, since 2026-12-22;
+earlier runs turned toward it at 2 action units per radian). It reads only the OURS-LITE observation's
 guidance channel. Scoring it beside a learned run says how much learning added to the planner,
 and, under a stress suite, whether a failure belongs to the planner's feedback or to the learned
 residual (docs/evaluation.md). A project addition: the paper has no such row.
@@ -32,13 +33,17 @@ class GuidancePrior(nn.Module):
         v = s * v_x_max * g,   s = min(1, min_k bound_k / |v_x_max * g_k|)
         yaw rate = clip(k_psi * atan2(g_y, g_x))
 
-    It reads only the pursuer's own guidance channel, so it adds no communication. Where g is zero
+    k_psi (``model.prior_yaw_gain``) is 0 by default: the prior holds its heading. A body-frame
+    velocity command computed at one heading and executed at another is rotated by the heading
+    turned in between, so under an action delay every turn of the heading also turns the flight
+    off the planned leg; only a constant heading makes the command mean the same at any delay
+    (docs/planner.md, "Delay"). The learned residual may still turn. It reads only the pursuer's own guidance channel, so it adds no communication. Where g is zero
     (no path) the command is zero. ``command`` is the command; ``forward`` is the earlier
     ``pre_tanh`` form (``model.prior_form``): the command's atanh at ``saturation`` of full scale
     added to a TanhNormal's loc, kept so that checkpoints trained with it load unchanged.
     """
 
-    def __init__(self, guidance: slice, max_speed, yaw_gain: float = 2.0, saturation: float = 0.95):
+    def __init__(self, guidance: slice, max_speed, yaw_gain: float = 0.0, saturation: float = 0.95):
         super().__init__()
         self.guidance = guidance
         self.register_buffer("bound", torch.as_tensor(max_speed, dtype=torch.float32))
@@ -69,7 +74,7 @@ class GuidanceFollower(nn.Module):
         return self.prior.command(observation)
 
 
-def make_guidance_policy(env_config, blocks, yaw_gain: float = 2.0) -> TensorDictModule:
+def make_guidance_policy(env_config, blocks, yaw_gain: float = 0.0) -> TensorDictModule:
     """GUIDANCE as a policy module over the observation of ``blocks`` (reads ("agents",
     "observation"), writes ("agents", "action")); ``yaw_gain`` is ``model.prior_yaw_gain``."""
     guidance = masked_slice(blocks, "guidance")

@@ -36,7 +36,7 @@ from torchrl.modules import set_recurrent_mode
 from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config import validate
-from pursuit.devices import resolve_device
+from pursuit.devices import native_bf16, resolve_device
 from pursuit.extras import MissingExtraError
 from pursuit.training import checkpoint as ckpt
 from pursuit.training.builders import (
@@ -107,7 +107,11 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                                  batch_size=cfg.train.minibatch_size // chunk)
     planned_steps = cfg.train.num_epochs * (frames_per_batch // cfg.train.minibatch_size)
     train_keys = train_keys_of(loss_module)
-    update = make_update(loss_module, optim, cfg.train.max_grad_norm)
+    bf16 = cfg.train.update_dtype == "bfloat16"
+    if bf16 and not native_bf16(device)[0]:
+        say(f"train.update_dtype=bfloat16: {native_bf16(device)[1]}; the update runs in float32")
+        bf16 = False
+    update = make_update(loss_module, optim, cfg.train.max_grad_norm, bf16)
     if cfg.train.compile:  # as torchrl's PPO recipes do: the loss, backward, clip and Adam step
         update = torch.compile(update)
 
@@ -187,18 +191,22 @@ def say(line: str) -> None:
     print(f"pursuit-train: {line}", file=sys.stderr)
 
 
-def make_update(loss_module, optim, max_grad_norm: float | None):
+def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = False):
     """One PPO step on a minibatch, returning its losses and diagnostics, detached.
 
     Actor and critic gradients are clipped apart, each to ``max_grad_norm``: under one clip over
     both the actor's larger gradients also scaled the critic's down 4-5x (docs/training.md,
-    "Gradient clipping"). ``grad_norm`` and ``critic_grad_norm`` are the norms before clipping."""
+    "Gradient clipping"). ``grad_norm`` and ``critic_grad_norm`` are the norms before clipping.
+    ``bf16``: the loss forward under torch.autocast in bfloat16 (``train.update_dtype``); the
+    backward runs outside it, as torch's autocast recipe says."""
     actor_params = list(loss_module.actor_network_params.values(True, True))
     critic_params = list(loss_module.critic_network_params.values(True, True))
     max_norm = max_grad_norm or float("inf")
+    device_type = actor_params[0].device.type
 
     def update(minibatch):
-        loss_vals = loss_module(minibatch)
+        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=bf16):
+            loss_vals = loss_module(minibatch)
         loss_value = sum(loss_vals[key] for key in LOSS_KEYS)
         loss_value.backward()
         actor_norm = torch.nn.utils.clip_grad_norm_(actor_params, max_norm)
