@@ -318,7 +318,8 @@ def test_any_leading_shape_and_bad_input(case):
 @pytest.mark.parametrize("offset", [0.3, 1.2, 2.9])
 def test_the_saturating_pull_is_tanh_of_the_offset_and_the_linear_one_is_proportional(tmp_path, offset):
     """In a straight open corridor, past a voxel's centre and `offset` m off the centre line, the
-    leg's lateral part is tanh(offset / L) of its length under the saturating pull (length L) and
+    leg's lateral part is tanh(offset / L) of its length under the saturating pull (length L),
+    tanh((offset / L) ** p) with env.centring_power p, and
     k offset / sqrt(1 + (k offset)^2) under the linear one (gain k), toward the line."""
     free = VoxelMap(torch.zeros(24, 1, 1, dtype=torch.bool), voxel_size=VOXEL)  # one hop: +x
     planner = Planner(free, cache_dir=tmp_path)
@@ -331,3 +332,5 @@ def test_the_saturating_pull_is_tanh_of_the_offset_and_the_linear_one_is_proport
     for gain in (1.0, 0.4):
         leg = planner.direction(src, dst, gain=gain)[0]
         assert float(-leg[1]) == pytest.approx(gain * offset / math.hypot(1.0, gain * offset), abs=1e-5)
+    leg = planner.direction(src, dst, length=2.0, power=2.0)[0]  # env.centring_power
+    assert float(-leg[1]) == pytest.approx(math.tanh((offset / 2.0) ** 2), abs=1e-5)

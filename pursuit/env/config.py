@@ -79,6 +79,7 @@ class EnvConfig:
     # offsets the pull saturates as the old one did, so the turns keep their geometry: 2.0 m.
     centring_gain: float = 1.0
     centring_length: float = 2.0
+    centring_power: float = 1.0  # the saturating pull's lateral fraction: tanh((|e| / length) ** power)
     credit: str = "cgca"  # cgca | no_gate
     crash_terminates: bool = True
     team_crash_distance: float = 2.0
@@ -290,6 +291,8 @@ def _validate(cfg: EnvConfig) -> None:
         raise EnvConfigError(
             f"env.centring_length must be >= 0 m (0: the linear pull), got {cfg.centring_length}"
         )
+    if not cfg.centring_power >= 1:
+        raise EnvConfigError(f"env.centring_power must be >= 1 (1: tanh(|e| / length)), got {cfg.centring_power}")
     for key in positive:
         if not getattr(cfg, key) > 0:
             raise EnvConfigError(f"env.{key} must be positive, got {getattr(cfg, key)}")

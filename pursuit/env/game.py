@@ -197,7 +197,7 @@ class Game:
         goal = self.goal(state)
         if self.cfg.guidance == "geodesic":
             return self.planner.direction(state.pos, goal, gain=self.cfg.centring_gain,
-                                          length=self.cfg.centring_length)
+                                          length=self.cfg.centring_length, power=self.cfg.centring_power)
         return self.planner.euclidean_direction(state.pos, goal)
 
     def observe(self, state: GameState, lidar=None, guidance=None):

@@ -240,7 +240,7 @@ class Planner:
         return self._step_bits.index_select(0, src_flat).bitwise_right_shift_(bit).bitwise_and_(1).float()
 
     def direction(self, src: torch.Tensor, dst: torch.Tensor, gain: float = CENTRING_GAIN,
-                  length: float = 0.0) -> torch.Tensor:
+                  length: float = 0.0, power: float = 1.0) -> torch.Tensor:
         """Unit world-frame vector [..., 3] of the first leg of a shortest path from src to dst.
 
         The leg follows the hop from src's voxel v to the next voxel n on the path, pulled back onto
@@ -250,7 +250,8 @@ class Planner:
         turn, so a walk along `direction` keeps about half a voxel from obstacles (tested).
         When dst's voxel is v or one graph edge from it (or v is the representative of dst's
         block) it aims straight at dst. Zeros where unreachable or src == dst. ``gain`` (per metre,
-        default ``CENTRING_GAIN``) is the env's ``centring_gain``.
+        default ``CENTRING_GAIN``) is the env's ``centring_gain``; ``length`` > 0 the saturating
+        pull's length, whose lateral fraction is tanh((|e| / length) ** power) (``centring_power``).
         """
         src, dst, shape = self._points(src, dst)
         src_voxel, src_flat = self._cells(src)
@@ -270,7 +271,7 @@ class Planner:
             # so that no term overflows (sinh is inf past 89 in float32; 1 / cosh is then 0).
             norm = (off * off) @ self._ones3
             norm = norm.sqrt_().clamp_min_(1e-9).unsqueeze(-1)
-            u = norm / length
+            u = norm / length if power == 1 else (norm / length).pow_(power)
             follow = off.mul_(torch.tanh(u) / norm).add_(hop / torch.cosh(u))
         else:
             follow = off.mul_(gain).add_(hop)
