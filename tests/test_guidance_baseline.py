@@ -86,3 +86,18 @@ def test_it_evaluates_as_a_scripted_baseline(tmp_path):
     table = metrics.read_csv(tmp_path / "episodes.csv")
     assert len(table["outcome"]) == 8
     assert (table["method"] == "guidance").all()
+
+
+def test_the_turning_guidance_of_before_is_one_override():
+    """pursuit-eval baseline=guidance baseline.prior_yaw_gain=2 is GUIDANCE as it was until
+    2026-12-21 (its rows of record); the override is refused for another baseline."""
+    from pursuit.evaluation.config import EvalConfigError
+    from pursuit.evaluation.eval import _source
+
+    source = _source(compose_eval("suite=main", "baseline=guidance", "baseline.prior_yaw_gain=2"))
+    assert source.config.model.prior_yaw_gain == 2.0 and source.meta["prior_yaw_gain"] == 2.0
+    td = obs_td(1)
+    td["agents", "observation"][..., 41:44] = torch.tensor([0.0, 1.0, 0.0])
+    assert torch.equal(source.make_policy(None, ENV)(td)["agents", "action"][..., 3], torch.ones(1, N_AGENTS))
+    with pytest.raises(EvalConfigError, match="baseline=guidance"):
+        _source(compose_eval("suite=main", "baseline=apf_pn", "baseline.prior_yaw_gain=2"))

@@ -82,6 +82,9 @@ class EvalBaselineConfig:
     name: str | None = None
     profile: str | None = None
     blocks: list[str] | None = None
+    # guidance only: the prior's yaw gain (model.prior_yaw_gain); None keeps the config's, 0 (the
+    # held heading); 2 is GUIDANCE as it was until 2026-12-21 (docs/evaluation.md).
+    prior_yaw_gain: float | None = None
 
 
 @dataclass

@@ -29,8 +29,15 @@ def _source(cfg) -> PolicySource:
         raise EvalConfigError("give checkpoint=PATH or baseline=NAME, not both")
     if cfg.checkpoint:
         return checkpoint_source(cfg.checkpoint, cfg.device)
+    yaw_gain = cfg.baseline.get("prior_yaw_gain")
+    if yaw_gain is not None and baseline != "guidance":
+        raise EvalConfigError(f"baseline.prior_yaw_gain={yaw_gain} is GUIDANCE's; use it with baseline=guidance")
     if baseline:
-        return scripted_source(str(baseline))
+        source = scripted_source(str(baseline))
+        if yaw_gain is not None:
+            source.config.model.prior_yaw_gain = float(yaw_gain)
+            source.meta["prior_yaw_gain"] = float(yaw_gain)
+        return source
     raise EvalConfigError("nothing to evaluate: give checkpoint=PATH or baseline=apf_pn")
 
 
