@@ -34,7 +34,8 @@ def test_commands_are_the_hand_computed_prior(yaw_gain):
         [[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
     ).unsqueeze(1)
     action = policy(td)["agents", "action"]
-    expected = torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, min(yaw_gain, 1.0)], [0.0, 0.0, 0.0, 0.0]])
+    turn = min(yaw_gain, 1.0)
+    expected = torch.tensor([[0.28125, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, turn], [0.0, 0.0, 0.0, 0.0]])
     torch.testing.assert_close(action, expected.unsqueeze(1).expand(3, N_AGENTS, 4), atol=1e-5, rtol=0)
 
 
@@ -48,7 +49,8 @@ def test_the_default_prior_holds_its_heading_and_old_checkpoints_keep_their_turn
     assert cfg.model.prior_yaw_gain == 0.0
     policy = SCRIPTED["guidance"].make(None, ENV, cfg)
     td = obs_td(64)
-    td["agents", "observation"][..., 41:44] = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
+    guidance = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
+    td["agents", "observation"][..., 41:44] = guidance
     action = policy(td)["agents", "action"]
     assert torch.equal(action[..., 3], torch.zeros(64, N_AGENTS)) and action[..., :3].abs().amax() > 0.5
     stored = OmegaConf.load(Path(__file__).parents[1] / "models/2026-12-21-gru/ours_lite_s0/config.yaml")

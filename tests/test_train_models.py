@@ -161,7 +161,8 @@ def test_a_learned_std_starts_at_explore_std_moves_with_its_gradient_and_stops_a
 
     torch.manual_seed(0)
     prior = GuidancePrior(slice(41, 44), (8.0, 4.0, 3.0), yaw_gain=2.0)
-    actor = make_actor(model_cfg(explore_std=0.2, min_std=0.05), OBS_DIM, N_AGENTS, action_spec(), prior=prior)
+    cfg = model_cfg(explore_std=0.2, min_std=0.05)
+    actor = make_actor(cfg, OBS_DIM, N_AGENTS, action_spec(), prior=prior)
     log_std = [p for n, p in actor.named_parameters() if n.endswith("log_std")]
     assert len(log_std) == 1 and log_std[0].shape == (4,)
     td = obs_td(256)

@@ -56,15 +56,17 @@ def test_bf16_losses_and_gradients_match_float32_on_a_fixed_batch(experiment):
     assert float(fast_grad.norm() / ref_grad.norm()) == pytest.approx(1.0, abs=0.01)
 
 
-def test_without_bf16_instructions_the_update_falls_back_to_float32_in_one_line(monkeypatch, capsys, tmp_path):
-    monkeypatch.setattr(train_module, "native_bf16", lambda device: (False, "this CPU has neither AVX512-BF16 nor AMX"))
+def test_without_bf16_instructions_the_update_falls_back_to_float32_in_one_line(monkeypatch, capsys,
+                                                                               tmp_path):
+    found = "this CPU has neither AVX512-BF16 nor AMX"
+    monkeypatch.setattr(train_module, "native_bf16", lambda device: (False, found))
     seen = []
     real = train_module.make_update
     monkeypatch.setattr(train_module, "make_update", lambda *a, **k: seen.append(a[3]) or real(*a, **k))
     assert run_main(monkeypatch, "+experiment=tiny", "train.update_dtype=bfloat16", "train.total_frames=128",
                     f"hydra.run.dir={tmp_path}") == 0
     err = capsys.readouterr().err
-    assert "train.update_dtype=bfloat16: this CPU has neither AVX512-BF16 nor AMX; the update runs in float32" in err
+    assert f"train.update_dtype=bfloat16: {found}; the update runs in float32" in err
     assert seen == [False]
 
 

@@ -28,7 +28,7 @@ class GuidancePrior(nn.Module):
     """The base command of a residual actor (``model.guidance_prior``) in action units.
 
     Fly along the guidance direction g (body frame, SPEC §5) at the highest speed the body-frame
-    bounds allow, scaled along g so the direction survives saturation, and turn toward g:
+    bounds allow, scaled along g so the direction survives saturation, with a yaw rate toward g:
 
         v = s * v_x_max * g,   s = min(1, min_k bound_k / |v_x_max * g_k|)
         yaw rate = clip(k_psi * atan2(g_y, g_x))
@@ -37,7 +37,9 @@ class GuidancePrior(nn.Module):
     velocity command computed at one heading and executed at another is rotated by the heading
     turned in between, so under an action delay every turn of the heading also turns the flight
     off the planned leg; only a constant heading makes the command mean the same at any delay
-    (docs/planner.md, "Delay"). The learned residual may still turn. It reads only the pursuer's own guidance channel, so it adds no communication. Where g is zero
+    (docs/planner.md, "Delay"). The learned residual may still turn.
+
+    It reads only the pursuer's own guidance channel, so it adds no communication. Where g is zero
     (no path) the command is zero. ``command`` is the command; ``forward`` is the earlier
     ``pre_tanh`` form (``model.prior_form``): the command's atanh at ``saturation`` of full scale
     added to a TanhNormal's loc, kept so that checkpoints trained with it load unchanged.

@@ -292,7 +292,8 @@ def _validate(cfg: EnvConfig) -> None:
             f"env.centring_length must be >= 0 m (0: the linear pull), got {cfg.centring_length}"
         )
     if not cfg.centring_power >= 1:
-        raise EnvConfigError(f"env.centring_power must be >= 1 (1: tanh(|e| / length)), got {cfg.centring_power}")
+        raise EnvConfigError(f"env.centring_power must be >= 1 (1: tanh(|e| / length)), "
+                             f"got {cfg.centring_power}")
     for key in positive:
         if not getattr(cfg, key) > 0:
             raise EnvConfigError(f"env.{key} must be positive, got {getattr(cfg, key)}")

@@ -31,7 +31,8 @@ def _source(cfg) -> PolicySource:
         return checkpoint_source(cfg.checkpoint, cfg.device)
     yaw_gain = cfg.baseline.get("prior_yaw_gain")
     if yaw_gain is not None and baseline != "guidance":
-        raise EvalConfigError(f"baseline.prior_yaw_gain={yaw_gain} is GUIDANCE's; use it with baseline=guidance")
+        raise EvalConfigError(f"baseline.prior_yaw_gain={yaw_gain} is GUIDANCE's; "
+                              f"use it with baseline=guidance")
     if baseline:
         source = scripted_source(str(baseline))
         if yaw_gain is not None:

@@ -63,12 +63,10 @@ def scripted_source(name: str) -> PolicySource:
 def checkpoint_source(path: str, device: str = "cpu") -> PolicySource:
     """A trained policy: the checkpoint's own config rebuilds the actor, its weights are loaded."""
     from pursuit.training.builders import config_from_yaml, policy_from_checkpoint
-    from pursuit.training.checkpoint import LAST, load_checkpoint
+    from pursuit.training.checkpoint import LAST, checkpoint_file, load_checkpoint
 
-    file = Path(path)
-    if file.is_dir():
-        file = next((c for c in (file / "checkpoints" / LAST, file / LAST) if c.is_file()), file)
-    if not file.is_file():
+    file = checkpoint_file(path)
+    if file is None:
         raise EvalConfigError(
             f"checkpoint={path} is not a checkpoint file or a run dir holding checkpoints/{LAST}; "
             "pass an existing one"

@@ -168,6 +168,17 @@ def resume_conflict(stored, current, path: str | Path = "checkpoint") -> None:
                 )
 
 
+def checkpoint_file(path: str | Path) -> Path | None:
+    """A checkpoint named by a file or a run dir: the file itself, or the dir's
+    ``checkpoints/last.pt`` (else ``last.pt``); None when there is none. Each command that takes
+    a checkpoint (train.resume, pursuit-eval, pursuit-export) reads it through this and words its
+    own error."""
+    path = Path(path)
+    if path.is_dir():
+        return next((c for c in (path / "checkpoints" / LAST, path / LAST) if c.is_file()), None)
+    return path if path.is_file() else None
+
+
 def resolve_resume(resume: str | None, output_dir: str | Path, baseline: str, seed: int) -> Path | None:
     """Map ``train.resume`` to a checkpoint file.
 
@@ -188,17 +199,14 @@ def resolve_resume(resume: str | None, output_dir: str | Path, baseline: str, se
             if payload.get("baseline") == baseline and payload.get("seed") == seed:
                 candidates.append(last)
         return max(candidates, key=lambda p: p.stat().st_mtime, default=None)
-    path = Path(resume)
-    if path.is_dir():
-        for candidate in (path / "checkpoints" / LAST, path / LAST):
-            if candidate.is_file():
-                return candidate
+    file = checkpoint_file(resume)
+    if file is None and Path(resume).is_dir():
         raise CheckpointError(f"train.resume={resume}: the directory holds no checkpoints/{LAST}; "
                               f"pass a checkpoint file")
-    if not path.is_file():
+    if file is None:
         raise CheckpointError(f"train.resume={resume} does not exist; pass an existing checkpoint file, "
                               f"a run dir, or train.resume=auto")
-    return path
+    return file
 
 
 def rng_state(generators: dict[str, torch.Generator] | None = None) -> dict:

@@ -220,12 +220,10 @@ MAX_ATOL = 1e-2  # 0.5 % of the action range: a larger error is another policy, 
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
-    from pursuit.training.checkpoint import LAST
+    from pursuit.training.checkpoint import LAST, checkpoint_file
 
-    file = Path(path)
-    if file.is_dir():
-        file = next((c for c in (file / "checkpoints" / LAST, file / LAST) if c.is_file()), file)
-    if not file.is_file():
+    file = checkpoint_file(path)
+    if file is None:
         raise ExportError(f"checkpoint={path} is not a checkpoint file or a run dir holding "
                           f"checkpoints/{LAST}; pass an existing one")
     return file
