@@ -40,10 +40,14 @@ def lr_factor(train_cfg, n_iterations: int):
 
 
 def step_schedule(scheduler, training_tds: list) -> None:
-    """Advance the schedule one batch; the adaptive rule first reads the batch's mean KL."""
+    """Advance the schedule one batch; the adaptive rule first reads the batch's mean KL, by its
+    magnitude as the KL bound does (train.ppo_epochs): torchrl's kl_approx is the k1 estimate
+    mean(log pi_old - log pi), which a batch that moved its policy little can draw below zero,
+    and a signed mean read a small negative draw as "far under desired_kl" and raised the lr (it
+    did so from 2026-12-21 until 2026-12-22)."""
     factor = scheduler.lr_lambdas[0]
     if isinstance(factor, KLAdaptiveFactor):
-        factor.update(float(torch.stack([t["kl_approx"] for t in training_tds]).mean()))
+        factor.update(abs(float(torch.stack([t["kl_approx"] for t in training_tds]).mean())))
     scheduler.step()
 
 
