@@ -31,8 +31,8 @@ from hydra import compose, initialize_config_dir
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import set_recurrent_mode
+from update_profile import build  # benchmarks/ is on sys.path when a script here runs
 
-from pursuit.training.builders import make_critic, make_env, make_loss, make_policy
 from pursuit.training.train import CONF_DIR, make_update, train_keys_of
 
 OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::tanh", "aten::tanh_backward")
@@ -40,11 +40,7 @@ OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::tanh", "aten::tanh_backwar
 
 def build_step(cfg):
     """The minibatch step of pursuit-train on one collected batch, and its replay buffer."""
-    torch.manual_seed(0)
-    env = make_env(cfg, cfg.train.num_envs)
-    env.set_seed(0)
-    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
-    loss = make_loss(cfg, policy, critic)
+    env, policy, loss = build(cfg, functional=True)  # update_profile's: as pursuit-train builds them
     frames = cfg.train.num_envs * cfg.train.rollout_steps
     collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames,
                           auto_register_policy_transforms=False)
