@@ -4,7 +4,7 @@
         [--dtypes float32,bfloat16] [overrides...]   # e.g. model=gru, the preset's actor
 
 Builds a run's env, policy, critic and loss as `pursuit-train` does (`pursuit.training.builders`),
-collects one batch with torchrl's `Collector`, computes GAE, and times the minibatch step
+collects one batch with its GAE (`one_collected_batch`), and times the minibatch step
 `pursuit-train` runs (`pursuit.training.train.make_update`: loss forward, backward, the two
 gradient clips, Adam), with recurrent chunks for a GRU actor as the training loop samples them.
 
@@ -28,11 +28,10 @@ from collections import Counter
 
 import torch
 from hydra import compose, initialize_config_dir
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import set_recurrent_mode
-from update_profile import build  # benchmarks/ is on sys.path when a script here runs
 
+from pursuit.training.builders import one_collected_batch
 from pursuit.training.train import CONF_DIR, make_update, train_keys_of
 
 OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::tanh", "aten::tanh_backward")
@@ -40,14 +39,8 @@ OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::tanh", "aten::tanh_backwar
 
 def build_step(cfg):
     """The minibatch step of pursuit-train on one collected batch, and its replay buffer."""
-    env, policy, loss = build(cfg, functional=True)  # update_profile's: as pursuit-train builds them
+    _, _, loss, data = one_collected_batch(cfg)
     frames = cfg.train.num_envs * cfg.train.rollout_steps
-    collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames,
-                          auto_register_policy_transforms=False)
-    data = next(iter(collector))
-    collector.shutdown()
-    with torch.no_grad():
-        loss.value_estimator(data)
     recurrent = cfg.model.name == "gru"
     chunk = cfg.train.rollout_steps if recurrent else 1
     buffer = ReplayBuffer(storage=LazyTensorStorage(frames // chunk), sampler=SamplerWithoutReplacement(),

@@ -2,9 +2,9 @@
 
     .venv/bin/python benchmarks/update_profile.py [--baseline ours_lite] [--rounds 3] [--minibatches 32]
 
-Builds the default run's env, policy, critic and loss (`pursuit.training.builders`, as `pursuit-train` does),
-collects one batch with torchrl's `Collector`, computes GAE, then times minibatch steps (loss
-forward, backward, clipping, Adam) in two variants, alternating rounds in one process:
+Builds the default run's env, policy, critic and loss and collects one batch with its GAE
+(`pursuit.training.builders.one_collected_batch`, as `pursuit-train` does), then times minibatch
+steps (loss forward, backward, clipping, Adam) in two variants, alternating rounds in one process:
 
 - `functional=True`: torchrl's default, what `pursuit-train` runs; the loss keeps the actor's and
   critic's parameters as `TensorDictParams` and swaps them into the modules on every call;
@@ -27,21 +27,10 @@ import time
 
 import torch
 from hydra import compose, initialize_config_dir
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
-from pursuit.training.builders import make_critic, make_env, make_loss, make_policy
+from pursuit.training.builders import one_collected_batch
 from pursuit.training.train import CONF_DIR, LOSS_KEYS, train_keys_of
-
-
-def build(cfg, functional: bool):
-    torch.manual_seed(0)
-    env = make_env(cfg, cfg.train.num_envs)
-    env.set_seed(0)
-    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
-    loss = make_loss(cfg, policy, critic, functional=functional)
-    return env, policy, loss
-
 
 # name -> (loss functional, Adam keywords, clip_grad_norm_ foreach)
 VARIANTS = {
@@ -79,13 +68,7 @@ def main() -> None:
     frames = cfg.train.num_envs * cfg.train.rollout_steps
     variants = {}
     for name, (functional, adam, clip_foreach) in VARIANTS[args.compare].items():
-        env, policy, loss = build(cfg, functional)
-        collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames,
-                              auto_register_policy_transforms=False)
-        data = next(iter(collector))
-        collector.shutdown()
-        with torch.no_grad():
-            loss.value_estimator(data)
+        _, _, loss, data = one_collected_batch(cfg, functional)
         buffer = ReplayBuffer(storage=LazyTensorStorage(frames), sampler=SamplerWithoutReplacement(),
                               batch_size=cfg.train.minibatch_size)
         buffer.extend(data.select(*train_keys_of(loss), strict=False).reshape(-1))

@@ -8,25 +8,17 @@ and on ``"next"`` separately and so makes no assumption about the rollout layout
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from torchrl.collectors import Collector
 from torchrl.objectives import ValueEstimators
 
-from pursuit.training.builders import make_critic, make_env, make_loss, make_policy
+from pursuit.training.builders import one_collected_batch
 from pursuit.training.train import CONF_DIR, SHIFTED_VALID, make_update, train_keys_of
 
 
 def collected_batch(max_steps: int):
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
-        cfg = compose("config", overrides=["+experiment=tiny", f"env.max_steps={max_steps}", "seed=0"])
-    torch.manual_seed(0)
-    env = make_env(cfg, 16)
-    env.set_seed(0)
-    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
-    loss = make_loss(cfg, policy, critic)
-    collector = Collector(env, policy, frames_per_batch=16 * 32, total_frames=16 * 32,
-                          auto_register_policy_transforms=False)
-    data = next(iter(collector))
-    collector.shutdown()
+        cfg = compose("config", overrides=["+experiment=tiny", f"env.max_steps={max_steps}", "seed=0",
+                                           "train.num_envs=16", "train.rollout_steps=32"])
+    _, _, loss, data = one_collected_batch(cfg, advantages=False)
     return cfg, loss, data
 
 

@@ -7,11 +7,10 @@ from __future__ import annotations
 import pytest
 import torch
 from test_train import make_cfg, run_main
-from torchrl.collectors import Collector
 
 import pursuit.training.train as train_module
 from pursuit.devices import native_bf16
-from pursuit.training.builders import make_critic, make_env, make_loss, make_policy
+from pursuit.training.builders import one_collected_batch
 from pursuit.training.train import LOSS_KEYS
 
 
@@ -32,19 +31,9 @@ def test_bf16_losses_and_gradients_match_float32_on_a_fixed_batch(experiment):
     2026-12-22: cosine 0.99999, norm 0.1 %): bf16 keeps 8
     mantissa bits, so the products carry ~0.4 % relative error and the losses' float32 reductions
     keep it there. Bf16 is emulated on a CPU without the instructions, so this runs anywhere."""
-    torch.manual_seed(0)
     cfg = make_cfg("train.num_envs=16", "train.rollout_steps=32", *experiment)
-    env = make_env(cfg, cfg.train.num_envs)
-    env.set_seed(0)
-    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
-    loss = make_loss(cfg, policy, critic)
-    frames = cfg.train.num_envs * cfg.train.rollout_steps
-    collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames,
-                          auto_register_policy_transforms=False)
-    batch = next(iter(collector)).reshape(-1)
-    collector.shutdown()
-    with torch.no_grad():
-        loss.value_estimator(batch)
+    _, _, loss, batch = one_collected_batch(cfg)
+    batch = batch.reshape(-1)
     ref, ref_grad = losses_and_grads(cfg, batch, loss, bf16=False)
     fast, fast_grad = losses_and_grads(cfg, batch, loss, bf16=True)
     assert ref_grad.norm() > 0

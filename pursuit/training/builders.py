@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import torch
 from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.objectives import ValueEstimators
 
@@ -119,6 +121,27 @@ def make_loss(cfg, actor, critic, functional: bool = True):
     loss.make_value_estimator(ValueEstimators.MAGAE, gamma=alg.gamma, lmbda=alg.lmbda, shifted=True,
                               shifted_budget=SHIFTED_BUDGET)
     return loss
+
+
+def one_collected_batch(cfg, functional: bool = True, seed: int = 0, advantages: bool = True):
+    """The env, policy and loss as ``pursuit-train`` builds them, and one batch of
+    ``train.num_envs x train.rollout_steps`` frames from torchrl's ``Collector``, with the loss's
+    GAE written in unless ``advantages`` is False: what the update benchmarks and the update tests
+    start from. Returns ``(env, policy, loss, data)``; ``data`` keeps the [envs, steps] layout."""
+    torch.manual_seed(seed)
+    env = make_env(cfg, cfg.train.num_envs)
+    env.set_seed(seed)
+    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
+    loss = make_loss(cfg, policy, critic, functional=functional)
+    frames = cfg.train.num_envs * cfg.train.rollout_steps
+    collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames,
+                          auto_register_policy_transforms=False)
+    data = next(iter(collector))
+    collector.shutdown()
+    if advantages:
+        with torch.no_grad():
+            loss.value_estimator(data)
+    return env, policy, loss, data
 
 
 def config_from_yaml(text: str) -> DictConfig:
