@@ -30,13 +30,15 @@ def first_episode_success(cfg, policy, seed: int) -> float:
 
 @pytest.mark.slow
 def test_training_beats_the_untrained_policy(tmp_path):
-    # An open 16x16x6 map (4 % occupied) and a 1 m/s evader: a task a few minutes of CPU can learn.
+    # An open 16x16x6 map (4 % occupied) and a 1 m/s evader: a task a minute of CPU can learn.
+    # 24,576 frames (measured 2026-12-22, untrained 0.000): seed 1 reaches 0.562; at 16,384 frames
+    # seeds 0 / 1 reach 0.656 / 0.422, at 57,344 seed 0 0.781.
     map_path = tmp_path / "open_tiny.npz"
     tiny_map(seed=0, density=0.04).save(map_path)
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
         cfg = compose("config", overrides=[
             "+experiment=tiny", f"env.map={map_path}", "env.evader_speed=1.0", "env.max_steps=150",
-            "train.num_envs=32", "train.rollout_steps=32", "train.total_frames=57344", "train.num_epochs=4",
+            "train.num_envs=32", "train.rollout_steps=32", "train.total_frames=24576", "train.num_epochs=4",
             "train.minibatch_size=256", "train.lr=1e-3", "train.checkpoint_every=0",
             "model.actor_cells=[64,64]", "model.critic_cells=[64,64]", "train.curriculum.final_stage=1",
             "seed=0",
