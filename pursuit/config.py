@@ -145,6 +145,11 @@ class TrainConfig:
     # Applied to the actor's and the critic's gradients apart; None disables clipping (the norms
     # are still logged).
     max_grad_norm: float | None = 1.0
+    # Frames at the start of a run and after each promotion in which only the critic learns (the
+    # actor's loss is left out of the step and the lr schedule waits): its values are fitted to
+    # the policy as it is before advantages move it. Residual Policy Learning's burn-in (Silver et
+    # al. 2018); 0: none (docs/training.md, "Critic burn-in").
+    critic_burn_in_frames: int = 0
     # iterations; 0 writes only the final checkpoint. A periodic checkpoint restarts every episode
     # (exact resume, docs/training.md); 100 x 32 steps outlasts a 3000-step episode, so training
     # episodes can still time out and the logged success does not hide timeouts.
@@ -362,6 +367,7 @@ def validate(cfg) -> None:
                           "add it to baseline.blocks or set model.guidance_prior=false")
     _positive(cfg, "model.gru_hidden")
     _positive(cfg, "model.gru_layers")
+    _positive(cfg, "train.critic_burn_in_frames", allow_zero=True)
     for key in ("train.num_envs", "train.rollout_steps", "train.total_frames", "train.num_epochs",
                 "train.minibatch_size", "train.lr"):
         _positive(cfg, key)

@@ -181,6 +181,42 @@ def test_the_kl_bound_stops_the_epochs_and_the_adaptive_lr_follows_the_kl(tmp_pa
         assert lrs == pytest.approx([1e-4 * factor ** (i + 1) for i in range(4)], rel=1e-6)
 
 
+def test_a_critic_burn_in_leaves_the_actor_as_it_is_and_the_lr_waits(tmp_path):
+    """train.critic_burn_in_frames: in the first 256 of 512 frames (2 of 4 batches) the actor's
+    weights stay exactly as they were and the adaptive lr waits, while the critic's move; after
+    the burn-in the actor learns. Without it the actor moves from the first batch."""
+    base = ["train.total_frames=512", "train.checkpoint_every=1", "train.keep_checkpoints=4",
+            "model.guidance_prior=true", "train.lr_schedule=adaptive", "train.desired_kl=1.0"]
+    weights = {}
+    for burn_in in (0, 256):
+        job = tmp_path / f"burn_in_{burn_in}"
+        train(make_cfg(*base, f"train.critic_burn_in_frames={burn_in}"), job)
+        weights[burn_in] = [load_checkpoint(job / "checkpoints" / f"iter_{i:07d}.pt") for i in (1, 2, 3)]
+        learns = scalars(job, "train/actor_learns")
+        assert learns == ([1.0] * 4 if burn_in == 0 else [0.0, 0.0, 1.0, 1.0])
+        lrs = scalars(job, "train/lr")  # x1.5 after each batch the actor learned in (KL < 0.5)
+        assert lrs == pytest.approx([3e-4 * 1.5 ** sum(learns[: i + 1]) for i in range(4)], rel=1e-6)
+
+    def same(a, b, part):
+        return all(torch.equal(a[part][k], b[part][k]) for k in a[part])
+
+    first, second, third = weights[256]
+    assert same(first, second, "policy") and not same(first, second, "critic")
+    assert not same(second, third, "policy")
+    first, second, _ = weights[0]
+    assert not same(first, second, "policy")
+
+
+def test_the_burn_in_counts_from_the_last_promotion():
+    from pursuit.training.curriculum import Curriculum
+    from pursuit.training.train import critic_burn_in_end
+
+    curriculum = Curriculum()
+    assert critic_burn_in_end(curriculum, 0) == 0 and critic_burn_in_end(curriculum, 100) == 100
+    curriculum.promotions = [(1_000, 2), (5_000, 3)]
+    assert critic_burn_in_end(curriculum, 100) == 5_100 and critic_burn_in_end(curriculum, 0) == 0
+
+
 FIXED = [("seed=7", "seed"), ("train.curriculum.start_stage=2", "train.curriculum.start_stage"),
          ("env.reward.lambda_col=2", "env.reward.lambda_col"), ("model.explore_std=0.5", "model.explore_std")]
 

@@ -112,8 +112,9 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         say(f"train.update_dtype=bfloat16: {native_bf16(device)[1]}; the update runs in float32")
         bf16 = False
     update = make_update(loss_module, optim, cfg.train.max_grad_norm, bf16)
+    critic_update = make_update(loss_module, optim, cfg.train.max_grad_norm, bf16, actor=False)
     if cfg.train.compile:  # as torchrl's PPO recipes do: the loss, backward, clip and Adam step
-        update = torch.compile(update)
+        update, critic_update = torch.compile(update), torch.compile(critic_update)
 
     logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
     checkpoint_dir = output_dir / "checkpoints"
@@ -133,9 +134,12 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         train_data = data.select(*train_keys, strict=False)
         replay_buffer.extend(train_data if recurrent else train_data.reshape(-1))
         update_start = time.perf_counter()
+        actor_learns = frames > critic_burn_in_end(curriculum, cfg.train.critic_burn_in_frames)
         with set_recurrent_mode(recurrent):
-            training_tds = ppo_epochs(update, replay_buffer, planned_steps, cfg.algorithm.target_kl)
-        step_schedule(scheduler, training_tds)
+            training_tds = ppo_epochs(update if actor_learns else critic_update, replay_buffer,
+                                      planned_steps, cfg.algorithm.target_kl)
+        if actor_learns:  # the adaptive lr reads the actor's KL, which a burn-in holds at zero
+            step_schedule(scheduler, training_tds)
         collector.update_policy_weights_()
         times["update"] = time.perf_counter() - update_start
 
@@ -149,6 +153,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         metrics = batch_metrics(data, training_tds, planned_steps, current_lr(optim), curriculum, times,
                                 frames, iteration, cfg.model.residual_scale,
                                 gated=cfg.train.curriculum.visibility_gate)
+        metrics["train/actor_learns"] = float(actor_learns)
         if logger is not None and iteration % cfg.logger.log_every == 0:
             logger.log_metrics(metrics, step=frames)
         progress.update(data.numel(), frames, metrics, now)
@@ -187,18 +192,28 @@ def ppo_epochs(update, replay_buffer, planned_steps: int, target_kl: float | Non
     return training_tds
 
 
+def critic_burn_in_end(curriculum, burn_in_frames: int) -> int:
+    """The frame count up to which only the critic learns: ``train.critic_burn_in_frames`` from
+    the run's start and from its last promotion (the curriculum keeps the promotions, so a resumed
+    run reads the same)."""
+    last_promotion = curriculum.promotions[-1][0] if curriculum.promotions else 0
+    return last_promotion + burn_in_frames if burn_in_frames else 0
+
+
 def say(line: str) -> None:
     print(f"pursuit-train: {line}", file=sys.stderr)
 
 
-def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = False):
+def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = False, actor: bool = True):
     """One PPO step on a minibatch, returning its losses and diagnostics, detached.
 
     Actor and critic gradients are clipped apart, each to ``max_grad_norm``: under one clip over
     both the actor's larger gradients also scaled the critic's down 4-5x (docs/training.md,
     "Gradient clipping"). ``grad_norm`` and ``critic_grad_norm`` are the norms before clipping.
     ``bf16``: the loss forward under torch.autocast in bfloat16 (``train.update_dtype``); the
-    backward runs outside it, as torch's autocast recipe says."""
+    backward runs outside it, as torch's autocast recipe says. ``actor=False``: the critic's loss
+    alone (``train.critic_burn_in_frames``); the actor's parameters get no gradient, so Adam leaves
+    them as they are."""
     actor_params = list(loss_module.actor_network_params.values(True, True))
     critic_params = list(loss_module.critic_network_params.values(True, True))
     max_norm = max_grad_norm or float("inf")
@@ -207,7 +222,7 @@ def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = Fa
     def update(minibatch):
         with torch.autocast(device_type, dtype=torch.bfloat16, enabled=bf16):
             loss_vals = loss_module(minibatch)
-        loss_value = sum(loss_vals[key] for key in LOSS_KEYS)
+        loss_value = sum(loss_vals[key] for key in (LOSS_KEYS if actor else ("loss_critic",)))
         loss_value.backward()
         actor_norm = torch.nn.utils.clip_grad_norm_(actor_params, max_norm)
         critic_norm = torch.nn.utils.clip_grad_norm_(critic_params, max_norm)
