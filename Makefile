@@ -47,8 +47,10 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check pursuit tests benchmarks launch hydra_plugins
 
+# Two pytest workers, one per core, each test file on one worker (its module fixtures built once):
+# the suite is mostly single-threaded processes, so the second core halves its wall time.
 test: $(STAMP) lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 clean:
 	rm -rf outputs multirun wandb .pytest_cache

@@ -56,7 +56,7 @@ def test_without_bf16_instructions_the_update_falls_back_to_float32_in_one_line(
                     f"hydra.run.dir={tmp_path}") == 0
     err = capsys.readouterr().err
     assert f"train.update_dtype=bfloat16: {found}; the update runs in float32" in err
-    assert seen == [False]
+    assert seen == [False, False]  # the PPO step and the critic burn-in's step, both in float32
 
 
 def test_native_bf16_reports_what_this_cpu_has():
