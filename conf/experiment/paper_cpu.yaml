@@ -12,8 +12,7 @@ defaults:
 train:
   time_limit_min: 0
   total_frames: 8000000
-  lr_schedule: adaptive
-  desired_kl: 0.01
+  lr_schedule: constant  # 3e-4, torchrl's recipe; adaptive scored lower at Stage 5 (docs/training.md)
   threads: 1
   curriculum:
     start_stage: 1
