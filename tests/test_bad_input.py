@@ -19,6 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import pursuit.config as pc
+import pursuit.config_checks as checks
 from pursuit.env import PursuitEnv
 from pursuit.env.config import BOUNDS, EnvConfigError, resolve_env_config
 from pursuit.evaluation.config import EvalConfigError, resolve_counts
@@ -88,7 +89,7 @@ def test_a_step_longer_than_half_a_voxel_is_refused_with_the_map():
 ])  # fmt: skip
 def test_train_settings_outside_their_range_are_refused(override, fragment):
     with pytest.raises(pc.ConfigError) as info:
-        pc.validate(make(override))
+        checks.validate(make(override))
     assert fragment in one_line(str(info.value))
 
 
@@ -278,11 +279,11 @@ def test_fuzz_train_settings_are_accepted_inside_their_range_or_refused_in_one_l
         node = node[part]
     node[leaf] = value
     try:
-        pc.validate(cfg)
+        checks.validate(cfg)
     except pc.ConfigError as err:
         one_line(str(err))
         return
     assert math.isfinite(value)
-    if key in pc.UPPER_BOUNDS:
-        assert value <= pc.UPPER_BOUNDS[key][0]
+    if key in checks.UPPER_BOUNDS:
+        assert value <= checks.UPPER_BOUNDS[key][0]
     assert value >= 0, (key, value)

@@ -8,6 +8,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
 import pursuit.config as pc
+import pursuit.config_checks as checks
 from pursuit.env.layout import BLOCKS
 
 CONF = str(Path(__file__).resolve().parent.parent / "conf")
@@ -34,7 +35,7 @@ def obs_dims(cfg) -> int:
 @pytest.mark.parametrize("name", sorted(SPEC_BASELINES))
 def test_baseline_matches_spec_row(name):
     cfg = make(f"baseline={name}")
-    pc.validate(cfg)
+    checks.validate(cfg)
     dims, guidance, credit, loss, critic = SPEC_BASELINES[name]
     assert cfg.baseline.name == name
     assert (obs_dims(cfg), cfg.env.guidance, cfg.env.credit) == (dims, guidance, credit)
@@ -46,14 +47,14 @@ def test_every_baseline_file_is_known_or_a_config_only_ablation():
     assert set(SPEC_BASELINES) <= files
     for extra in files - set(SPEC_BASELINES) - set(pc.SCRIPTED_BASELINES):
         cfg = make(f"baseline={extra}")
-        pc.validate(cfg)
+        checks.validate(cfg)
         assert cfg.baseline.name == extra
 
 
 @pytest.mark.parametrize("name", ["apf_pn", "guidance"])
 def test_scripted_baseline_is_refused(name):
     with pytest.raises(pc.ConfigError, match=f"baseline={name} is scripted"):
-        pc.validate(make(f"baseline={name}"))
+        checks.validate(make(f"baseline={name}"))
 
 
 def test_config_only_ablation_drops_the_imu_block():
@@ -105,7 +106,7 @@ def test_validate_names_the_bad_key(override, key):
     extra = {"start_stage": "train.curriculum.final_stage=3", "target_dp": "model.guidance_prior=true"}
     cfg = make(override, *[v for k, v in extra.items() if k in override])
     with pytest.raises(pc.ConfigError, match=key.replace(".", r"\.")) as info:
-        pc.validate(cfg)
+        checks.validate(cfg)
     assert "\n" not in str(info.value)
 
 
@@ -116,7 +117,7 @@ def test_validate_names_the_bad_key(override, key):
 def test_non_finite_floats_are_refused_in_one_line(override):
     key, _ = override.split("=")
     with pytest.raises(pc.ConfigError, match=key.replace(".", r"\.") + ".*not a finite number") as info:
-        pc.validate(make(override))
+        checks.validate(make(override))
     assert "\n" not in str(info.value)
 
 
@@ -134,7 +135,7 @@ def test_non_finite_env_settings_are_refused_by_the_env_and_the_eval_app(capsys,
 
 def test_defaults_validate_and_schema_defaults_follow_the_env_config():
     cfg = make()
-    pc.validate(cfg)
+    checks.validate(cfg)
     from pursuit.env.config import EnvConfig
 
     assert cfg.env.max_steps == EnvConfig().max_steps and cfg.env.map == EnvConfig().map
@@ -163,7 +164,7 @@ def test_paper_cpu_preset_composes_for_every_learned_baseline_with_one_reward():
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from pursuit.config import validate
+    from pursuit.config_checks import validate
     from pursuit.training.train import CONF_DIR
 
     cfgs = {}

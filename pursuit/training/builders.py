@@ -80,7 +80,7 @@ def make_policy(cfg, env):
     dims = env_dims(env)
     prior = None
     if cfg.model.guidance_prior:
-        guidance = masked_slice(observation_blocks(cfg), "guidance")  # present: config.validate checks
+        guidance = masked_slice(observation_blocks(cfg), "guidance")  # present: config_checks.validate checks
         prior = models.GuidancePrior(guidance, tuple(cfg.env.max_speed), yaw_gain=cfg.model.prior_yaw_gain)
     return models.make_actor(cfg.model, dims["obs_dim"], dims["n_agents"], env.full_action_spec_unbatched,
                              env.device, prior=prior)

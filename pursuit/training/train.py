@@ -35,7 +35,7 @@ from torchrl.modules import set_recurrent_mode
 
 from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
-from pursuit.config import validate
+from pursuit.config_checks import validate
 from pursuit.devices import native_bf16, resolve_device
 from pursuit.extras import MissingExtraError
 from pursuit.training import checkpoint as ckpt
