@@ -27,7 +27,7 @@ model:
   guidance_prior: true
   prior_form: action
   residual_scale: 1.0
-  explore_std: 0.05
+  explore_std: 0.02  # the greedy score fell with the std at Stage 5 (docs/training.md)
 algorithm:
   entropy_coeff: 0.0
   target_kl: 0.03
