@@ -129,3 +129,21 @@ def test_captures_a_slow_evader_in_open_space(tmp_path):
     env.set_seed(0)
     random = run_episodes(env, RandomPolicy((16, 4, 4)), 200)  # the same episodes, uncontrolled
     assert random["success"].float().mean() <= 0.25
+
+
+@pytest.mark.parametrize("name, guidance", [("apf_pn", "euclidean"), ("apf_pn_g", "geodesic")])
+def test_apf_pn_is_local_and_apf_pn_g_follows_the_geodesic_guidance(name, guidance):
+    """SPEC §8: APF+PN is the paper's local controller (straight-line attraction between
+    sightings), APF+PN+G the same controller on the geodesic guidance; from Python and from the
+    command line alike."""
+    from hydra import compose, initialize_config_dir
+
+    from pursuit.config import CONF_DIR
+    from pursuit.evaluation.config import register_configs
+    from pursuit.evaluation.policies import scripted_source
+
+    assert scripted_source(name).env_config.guidance == guidance
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose("eval", overrides=[f"baseline={name}"])
+    assert cfg.baseline.name == name and cfg.env.guidance == guidance

@@ -51,7 +51,7 @@ def test_every_baseline_file_is_known_or_a_config_only_ablation():
         assert cfg.baseline.name == extra
 
 
-@pytest.mark.parametrize("name", ["apf_pn", "guidance"])
+@pytest.mark.parametrize("name", ["apf_pn", "apf_pn_g", "guidance"])
 def test_scripted_baseline_is_refused(name):
     with pytest.raises(pc.ConfigError, match=f"baseline={name} is scripted"):
         checks.validate(make(f"baseline={name}"))

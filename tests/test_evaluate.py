@@ -33,6 +33,7 @@ SPEC_SWEEPS = {  # SPEC §9, typed in by hand from the table
     "noise": ("noise_sigma", [0.0, 0.05, 0.10, 0.15, 0.20], 200, 3),
     "delay": ("action_delay", [0, 1, 2, 3], 200, 5),
     "zeroshot": ("map", ["canyon_0.08", "canyon_0.12", "canyon_0.16", "canyon_0.20", "canyon_0.24"], 200, 3),
+    "evader": ("evader_policy", ["repulsive", "geodesic"], 200, 3),
 }
 
 
@@ -53,7 +54,7 @@ def test_suite_resolves_to_spec_values(name):
     assert suite.stage == 5 and suite.map == "stage5"
     settings = suite_settings(suite)
     assert len(settings) == len(values) == len({s.name for s in settings})
-    if parameter in ("evader_speed", "yaw_rate_max", "map"):
+    if parameter in ("evader_speed", "yaw_rate_max", "map", "evader_policy"):
         assert [s.env_overrides[parameter] for s in settings] == values
     if parameter == "noise_sigma":
         assert [s.noise_sigma for s in settings] == values
@@ -206,7 +207,7 @@ def test_console_script_reports_an_unknown_suite_in_one_line(tmp_path):
     assert proc.returncode == 2
     assert (
         proc.stderr.strip()
-        == "pursuit-eval: unknown suite 'nope'; use one of delay, main, noise, speed, yaw, zeroshot"
+        == "pursuit-eval: unknown suite 'nope'; use one of delay, evader, main, noise, speed, yaw, zeroshot"
     )
 
 

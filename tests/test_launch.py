@@ -36,7 +36,8 @@ LAUNCHER_CLASS = {"submitit_local": "LocalLauncher", "joblib": "JoblibLauncher"}
 
 
 def paper_name(method: str) -> str:
-    return {"ours_lite": "OURS-LITE", "ctde_mappo": "CTDE MAPPO", "apf_pn": "APF+PN"}[method]
+    return {"ours_lite": "OURS-LITE", "ctde_mappo": "CTDE MAPPO", "apf_pn": "APF+PN", "apf_pn_g": "APF+PN+G",
+            "guidance": "GUIDANCE"}[method]
 
 
 def run_paper(*argv) -> int:
@@ -85,7 +86,7 @@ def test_every_training_job_went_through_the_launcher(grids, launcher):
 
 
 @pytest.mark.parametrize("launcher", sorted(SUITES))
-def test_every_checkpoint_and_apf_pn_is_evaluated_on_every_suite(grids, launcher):
+def test_every_checkpoint_and_scripted_baseline_is_evaluated_on_every_suite(grids, launcher):
     root = grids[launcher]
     for suite in SUITES[launcher]:
         for baseline in BASELINES:
@@ -96,18 +97,19 @@ def test_every_checkpoint_and_apf_pn_is_evaluated_on_every_suite(grids, launcher
                 assert Path(meta["source"]["checkpoint"]) == trained.resolve()
                 assert (meta["method"], meta["suite"], meta["episodes"]) == (baseline, suite, 2)
                 assert (run / "summary.json").is_file()
-        apf = root / "eval" / suite / "apf_pn" / "summary.json"
-        assert apf.is_file() == SCRIPTED[launcher]
-        if SCRIPTED[launcher]:
-            summary = json.loads(apf.read_text())
-            assert summary["meta"]["method"] == "apf_pn" and summary["settings"]
+        for name in paper.SCRIPTED:  # APF+PN, APF+PN+G and GUIDANCE
+            scripted = root / "eval" / suite / name / "summary.json"
+            assert scripted.is_file() == SCRIPTED[launcher]
+            if SCRIPTED[launcher]:
+                summary = json.loads(scripted.read_text())
+                assert summary["meta"]["method"] == name and summary["settings"]
 
 
 @pytest.mark.parametrize("launcher", sorted(SUITES))
 def test_report_covers_every_method_and_training_seed(grids, launcher):
     out = grids[launcher] / "report"
     markdown = (out / "report.md").read_text()
-    methods = [*BASELINES, "apf_pn"] if SCRIPTED[launcher] else list(BASELINES)
+    methods = [*BASELINES, *paper.SCRIPTED] if SCRIPTED[launcher] else list(BASELINES)
     for method in methods:
         assert f"| {paper_name(method)} | ours |" in markdown
     runs = [line for line in markdown.splitlines() if line.startswith("- main / OURS-LITE:")]

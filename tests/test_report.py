@@ -14,6 +14,7 @@ SUITES = {
     "main": ("none", [None]),
     "speed": ("evader_speed", [7.0, 10.0]),
     "zeroshot": ("map", ["canyon_0.08", "canyon_0.24"]),
+    "evader": ("evader_policy", ["repulsive", "geodesic"]),
 }
 EPISODES, EVAL_SEEDS = 4, [0, 1]
 
@@ -74,7 +75,7 @@ def report(tmp_path_factory):
 
 def test_each_sweep_plot_exists_with_one_series_per_method(report):
     rep, out = report
-    assert set(rep.plots) == {"speed", "zeroshot"}
+    assert set(rep.plots) == {"speed", "zeroshot", "evader"}
     for suite, path in rep.plots.items():
         image = imread(path)
         assert image.ndim == 3 and image.shape[0] > 100
@@ -99,6 +100,23 @@ def test_plot_lines_carry_the_method_labels_and_data(report):
     np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), [0.875, 0.625])
     np.testing.assert_allclose(fig.axes[0].lines[2].get_xdata(), [7.0, 10.0])
     assert [line.get_label() for line in fig.axes[1].lines] == ["OURS-LITE", "APF+PN"]
+
+
+def test_a_sweep_by_name_plots_each_method_at_the_named_settings(report):
+    rep, _ = report
+    series = rep.series["evader"]["success"]
+    assert series["OURS-LITE"]["label"] == ["repulsive", "geodesic"]
+    assert series["OURS-LITE"]["mean"] == [pytest.approx(0.875), pytest.approx(0.625)]
+    fig = plot_sweep("evader", rep.series["evader"], "evader behaviour")
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["repulsive", "geodesic"]
+    # One error-bar point per method and setting, at the setting's tick, methods side by side.
+    points = {c.get_label(): c.lines[0] for c in ax.containers}
+    assert set(points) == {"OURS-LITE", "APF+PN"}
+    ours, apf = points["OURS-LITE"], points["APF+PN"]
+    np.testing.assert_allclose(ours.get_ydata(), [0.875, 0.625])
+    np.testing.assert_allclose(np.round(ours.get_xdata()), [0, 1])
+    assert (ours.get_xdata() != apf.get_xdata()).all()
 
 
 def test_markdown_has_main_table_with_paper_numbers_and_zeroshot_by_density(report):
@@ -129,6 +147,8 @@ def test_marl_eval_json_follows_the_format(report):
         "speed-evader_speed=10.0",
         "zeroshot-map=canyon_0.08",
         "zeroshot-map=canyon_0.24",
+        "evader-evader_policy=repulsive",
+        "evader-evader_policy=geodesic",
     }
     for task in tasks.values():
         assert set(task) == {"APF+PN", "OURS-LITE"}

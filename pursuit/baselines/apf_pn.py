@@ -7,8 +7,11 @@ Each pursuer reads only its own 83-D actor observation (the "full" profile; body
 
 - attraction: when the evader is freshly seen (mode = 1 and few steps since the sighting), velocity-form
   proportional navigation: full speed along the line of sight r̂ plus a lateral term that cancels the
-  line-of-sight rotation, v⊥ = v_own⊥ + N·v_rel⊥. Otherwise the geodesic guidance direction g at full
-  speed (in tracking mode g leads to the last-known evader position, in search mode to the frontier);
+  line-of-sight rotation, v⊥ = v_own⊥ + N·v_rel⊥. Otherwise the guidance direction g at full
+  speed (in tracking mode g leads to the last-known evader position, in search mode to the frontier):
+  the straight line to that goal for APF+PN (`env.guidance=euclidean`, the paper's "fundamentally
+  local" controller, the row of record since 2026-12-21), the geodesic first leg for APF+PN+G
+  (`baseline=apf_pn_g`, a project addition). The controller is the same; only the env's guidance differs;
 - obstacle repulsion (Khatib's potential) from every LiDAR ray shorter than an influence distance;
 - teammate repulsion, the same potential on the teammate block's relative positions.
 

@@ -21,6 +21,8 @@ class ScriptedBaseline:
     # (env, env config, run config) -> a policy module reading ("agents", "observation")
     make: Callable
     trained_baselines_compare_to_it: bool = True  # False: a floor, not a row of the report's tables
+    # env.guidance it flies on (conf/baseline/<name>.yaml says the same for the command line)
+    guidance: str = "geodesic"
 
 
 class RandomPolicy:
@@ -59,7 +61,10 @@ def _random(env, env_cfg, cfg):
 SCRIPTED: dict[str, ScriptedBaseline] = {
     b.name: b
     for b in (
-        ScriptedBaseline("apf_pn", "APF+PN", "full", _apf_pn),
+        # One controller, two guidances (the baseline's yaml sets env.guidance): APF+PN the
+        # paper's local one (straight-line attraction), APF+PN+G the geodesic one (SPEC §8).
+        ScriptedBaseline("apf_pn", "APF+PN", "full", _apf_pn, guidance="euclidean"),
+        ScriptedBaseline("apf_pn_g", "APF+PN+G", "full", _apf_pn),
         ScriptedBaseline("guidance", "GUIDANCE", "lite", _guidance),  # baselines.guidance.PROFILE
         ScriptedBaseline("random", "RANDOM", "full", _random, trained_baselines_compare_to_it=False),
     )

@@ -30,9 +30,11 @@ SWEEP_PARAMETERS: dict[str, str] = {
     "map": "env.map (a zero-shot map name)",
     "noise_sigma": "ObservationNoise sigma on the normalised continuous channels",
     "action_delay": "ActionDelay steps",
+    "evader_policy": "env.evader_policy, the evader's behaviour (repulsive | geodesic | random)",
 }
-_ENV_PARAMETERS = ("evader_speed", "yaw_rate_max", "map")
-SUITES = ("main", "speed", "yaw", "noise", "delay", "zeroshot")
+_ENV_PARAMETERS = ("evader_speed", "yaw_rate_max", "map", "evader_policy")
+_NAMED_PARAMETERS = ("map", "evader_policy")  # swept by name; the others are numbers
+SUITES = ("main", "speed", "yaw", "noise", "delay", "zeroshot", "evader")
 
 
 @dataclass
@@ -150,7 +152,9 @@ def suite_settings(suite) -> list[Setting]:
         else:
             name = f"{suite.parameter}={value}"
             if suite.parameter in _ENV_PARAMETERS:
-                env[suite.parameter] = value if suite.parameter == "map" else float(value)
+                env[suite.parameter] = (
+                    str(value) if suite.parameter in _NAMED_PARAMETERS else float(value)
+                )
             elif suite.parameter == "noise_sigma":
                 noise = float(value)
             else:

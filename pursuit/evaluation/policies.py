@@ -56,6 +56,7 @@ def scripted_source(name: str) -> PolicySource:
         )
     entry = REGISTRY[name]
     cfg = scripted_config(name, entry.profile)
+    cfg.env.guidance = entry.guidance
     return PolicySource(name, entry.profile, cfg, lambda env, env_cfg: entry.make(env, env_cfg, cfg),
                         {"baseline": name})
 

@@ -32,7 +32,7 @@ PROG = "pursuit-render"
 @dataclass
 class RenderAppConfig:
     checkpoint: str | None = None  # a training checkpoint file or run dir; or give `baseline`
-    baseline: str | None = None  # a scripted policy: apf_pn | guidance | random
+    baseline: str | None = None  # a scripted policy: apf_pn | apf_pn_g | guidance | random
     map: str | None = None  # None: the policy's own env map (stage5 for a scripted baseline)
     seed: int = 0  # the env seed of the episode
     stage: int = 5  # curriculum stage: evader speed and capture radius (SPEC §7)

@@ -76,6 +76,7 @@ SWEEP_LABELS = {
     "noise": "observation noise sigma",
     "delay": "action delay (steps)",
     "zeroshot": "urban-canyon density",
+    "evader": "evader behaviour",
 }
 
 
@@ -160,7 +161,8 @@ def main_table(results: dict) -> list[str]:
 
 
 def sweep_series(by_method: dict) -> dict[str, dict[str, dict[str, list]]]:
-    """metric -> method -> {"x", "mean", "ci_low", "ci_high"} in sweep order (the plotted data)."""
+    """metric -> method -> {"x", "label", "mean", "ci_low", "ci_high"} in sweep order (the plotted
+    data); "label" is the setting's value as written, the abscissa of a sweep by name (no number)."""
     series: dict[str, dict[str, dict[str, list]]] = {"success": {}, "collision": {}}
     for method in method_order(by_method):
         entry = by_method[method]
@@ -168,6 +170,7 @@ def sweep_series(by_method: dict) -> dict[str, dict[str, dict[str, list]]]:
             stats = [entry["summaries"][s]["metrics"][metric] for s in entry["settings"]]
             series[metric][display_name(method)] = {
                 "x": [sweep_x(entry["values"][s]) for s in entry["settings"]],
+                "label": [str(entry["values"][s]) for s in entry["settings"]],
                 "mean": [st["mean"] for st in stats],
                 "ci_low": [st["ci_low"] for st in stats],
                 "ci_high": [st["ci_high"] for st in stats],
@@ -182,12 +185,23 @@ def plot_sweep(suite: str, series: dict, label: str):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    # A sweep by name (the evader's behaviour) has no number to plot against: its settings sit at
+    # evenly spaced ticks named by their values, in sweep order, each method a point with its CI
+    # as an error bar, side by side (no line: nothing lies between two behaviours).
+    by_name = any(np.isnan(x) for s in series["success"].values() for x in s["x"])
+    names = list(dict.fromkeys(n for s in series["success"].values() for n in s.get("label", [])))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
+    nan = lambda v: np.array([np.nan if x is None else x for x in v], float)  # noqa: E731
     for ax, metric in zip(axes, ("success", "collision")):
-        for method, s in series[metric].items():
-            nan = lambda v: [np.nan if x is None else x for x in v]  # noqa: E731
-            (line,) = ax.plot(s["x"], nan(s["mean"]), marker="o", label=method)
-            ax.fill_between(s["x"], nan(s["ci_low"]), nan(s["ci_high"]), color=line.get_color(), alpha=0.2)
+        n_methods = len(series[metric])
+        for k, (method, s) in enumerate(series[metric].items()):
+            mean, low, high = nan(s["mean"]), nan(s["ci_low"]), nan(s["ci_high"])
+            if by_name:
+                x = np.array([names.index(n) for n in s["label"]]) + 0.6 * ((k + 0.5) / n_methods - 0.5)
+                ax.errorbar(x, mean, yerr=[mean - low, high - mean], fmt="o", capsize=3, label=method)
+                continue
+            (line,) = ax.plot(s["x"], mean, marker="o", label=method)
+            ax.fill_between(s["x"], low, high, color=line.get_color(), alpha=0.2)
         if suite == "speed" and metric == "success" and "OURS-LITE" in series[metric]:
             ax.plot(
                 list(PAPER_SPEED_OURS_LITE),
@@ -196,6 +210,9 @@ def plot_sweep(suite: str, series: dict, label: str):
                 markersize=9,
                 label="OURS-LITE (paper)",
             )
+        if by_name:
+            ax.set_xticks(range(len(names)), names)
+            ax.set_xlim(-0.5, len(names) - 0.5)
         ax.set_xlabel(label)
         ax.set_ylabel(f"{metric} rate")
         ax.set_ylim(-0.02, 1.02)
