@@ -13,6 +13,7 @@ from pursuit.evaluation.metrics import (
     concat_tables,
     make_table,
     paired_difference,
+    paired_over_runs,
     read_csv,
     summarise,
     summarise_by,
@@ -154,6 +155,32 @@ def test_paired_difference_matches_spawns_and_its_ci_is_the_paired_bootstrap():
     assert d["ci_low"] > 0  # a paired test sees the 6-point gain; independent CIs overlap
     lone = summarise(a, n_boot=4000)["metrics"]["success"]
     assert lone["ci_high"] - lone["ci_low"] > 1.5 * (d["ci_high"] - d["ci_low"])
+
+
+def test_paired_over_runs_averages_the_runs_and_the_hierarchical_ci_carries_their_spread():
+    """Two training runs against one reference on the same 200 spawns, where the reference always
+    fails: one run always captures (+1), the other always fails as well (0). The method's difference
+    is the mean of the runs' (+0.5). Within a run every pair is the same, so the stratified CI
+    (runs fixed) is the point itself; resampling the runs (hierarchical) draws each run alone in a
+    quarter of the replicates, so its 95 % CI spans the two runs, [0, 1]."""
+    seeds = [0] * 100 + [1] * 100
+    ref = table_from(seeds, np.zeros(200, bool))
+    runs = [table_from(seeds, np.ones(200, bool)), table_from(seeds, np.zeros(200, bool))]
+    one = paired_over_runs(runs[:1], ref, "success", n_boot=500)
+    assert one["mean"] == pytest.approx(paired_difference(runs[0], ref)["mean"]) == pytest.approx(1.0)
+    d = paired_over_runs(runs, ref, "success", n_boot=2000)
+    assert d["per_run"] == [pytest.approx(1.0), pytest.approx(0.0)] and d["pairs"] == 400
+    assert d["mean"] == pytest.approx(0.5) == d["ci_low"] == d["ci_high"]
+    h = paired_over_runs(runs, ref, "success", n_boot=2000, ci="hierarchical")
+    assert h["mean"] == pytest.approx(0.5)
+    assert h["ci_low"] == pytest.approx(0.0) and h["ci_high"] == pytest.approx(1.0)
+    # A noisy run: the stratified CI is the paired bootstrap of that run (paired_difference's).
+    rng = np.random.default_rng(1)
+    noisy = table_from(seeds, rng.random(200) < 0.3)
+    lone, pooled = paired_difference(noisy, ref, n_boot=1000), paired_over_runs([noisy], ref, n_boot=1000)
+    assert (pooled["ci_low"], pooled["ci_high"]) == pytest.approx((lone["ci_low"], lone["ci_high"]))
+    with pytest.raises(ValueError, match="ci must be"):
+        paired_over_runs(runs, ref, ci="bogus")
 
 
 def test_paired_difference_refuses_tables_without_shared_spawns():

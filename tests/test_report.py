@@ -170,6 +170,25 @@ def test_cli_writes_report_and_refuses_empty_dirs(report, tmp_path, capsys):
     assert "no finished evaluation" in capsys.readouterr().err
 
 
+def test_every_method_is_read_against_guidance_on_the_same_spawns(tmp_path):
+    """GUIDANCE captures on all 4 x 2 spawns of `main`; OURS-LITE's two runs on 4/4 and 3/4 of
+    them: paired differences 0 and -0.25 per run, -0.125 for the method; collision the mirror."""
+    write_run(tmp_path / "g", "guidance", 0, "main")
+    for seed in (0, 1):
+        write_run(tmp_path / f"o{seed}", "ours_lite", seed, "main")
+    text = write_report([tmp_path], tmp_path / "report", n_boot=200, episodes=None).markdown.read_text()
+    assert "## Paired against GUIDANCE" in text
+    row = next(line for line in text.splitlines() if line.startswith("| main | nominal | OURS-LITE |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[3].startswith("-0.125 [") and cells[4].startswith("+0.125 [")
+    assert cells[5:] == ["+0.000 / -0.250", "2", "16"]
+    assert "| main | nominal | GUIDANCE |" not in text
+    # Without GUIDANCE among the runs there is nothing to pair: no section.
+    write_run(tmp_path / "alone" / "o", "ours_lite", 0, "main")
+    alone = write_report([tmp_path / "alone"], tmp_path / "r2", n_boot=50).markdown.read_text()
+    assert "Paired against GUIDANCE" not in alone
+
+
 def test_main_heading_names_a_stage_other_than_five(tmp_path):
     write_run(tmp_path / "runs" / "0", "ours_lite", 0, "main", stage=1)
     text = write_report([tmp_path / "runs"], tmp_path / "report", n_boot=50).markdown.read_text()

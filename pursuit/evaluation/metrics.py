@@ -216,6 +216,33 @@ def summarise_by(table: EpisodeTable, key: str = "setting", **kwargs) -> dict[st
     return {k: summarise(select(table, table[key] == k), **kwargs) for k in order}
 
 
+def _matched(table: EpisodeTable, reference: EpisodeTable, metric: str):
+    """(keys, a, b): the (setting, seed, episode) both tables hold, and each side's metric by key."""
+    if metric not in RATE_METRICS + MEAN_METRICS:
+        raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
+
+    def keyed(t):
+        return {(str(s), int(seed), int(ep)): float(v)
+                for s, seed, ep, v in zip(t["setting"], t["seed"], t["episode"], t[metric])}
+
+    a, b = keyed(table), keyed(reference)
+    keys = sorted(set(a) & set(b))
+    if not keys:
+        raise EpisodeTableError(
+            "the two tables share no (setting, seed, episode); evaluate both on the same seeds"
+        )
+    return keys, a, b
+
+
+def _boot_means(diff: np.ndarray, seeds: np.ndarray, rng: np.random.Generator, n_boot: int) -> np.ndarray:
+    """[n_boot] bootstrap means of ``diff``, resampling pairs within each evaluation seed."""
+    boot = np.zeros(n_boot)
+    for s in np.unique(seeds):
+        g = np.flatnonzero(seeds == s)
+        boot += diff[g[rng.integers(0, len(g), size=(n_boot, len(g)))]].sum(axis=1)
+    return boot / len(diff)
+
+
 def paired_difference(
     table: EpisodeTable,
     reference: EpisodeTable,
@@ -233,27 +260,10 @@ def paired_difference(
     evaluation seed, so both sides of a pair are always drawn together (a paired CI is narrower
     than the difference of two independent CIs whenever the two policies agree on hard spawns).
     Unmatched rows are ignored and counted."""
-    if metric not in RATE_METRICS + MEAN_METRICS:
-        raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
-
-    def keyed(t):
-        return {(str(s), int(seed), int(ep)): float(v)
-                for s, seed, ep, v in zip(t["setting"], t["seed"], t["episode"], t[metric])}
-
-    a, b = keyed(table), keyed(reference)
-    keys = sorted(set(a) & set(b))
-    if not keys:
-        raise EpisodeTableError(
-            "the two tables share no (setting, seed, episode); evaluate both on the same seeds"
-        )
+    keys, a, b = _matched(table, reference, metric)
     diff = np.array([a[k] - b[k] for k in keys])
     seeds = np.array([k[1] for k in keys])
-    rng = np.random.default_rng(rng_seed)
-    groups = [np.flatnonzero(seeds == s) for s in np.unique(seeds)]
-    boot = np.zeros(n_boot)
-    for g in groups:
-        boot += diff[g[rng.integers(0, len(g), size=(n_boot, len(g)))]].sum(axis=1)
-    boot /= len(diff)
+    boot = _boot_means(diff, seeds, np.random.default_rng(rng_seed), n_boot)
     alpha = (1.0 - confidence) / 2.0
     low, high = np.quantile(boot, [alpha, 1.0 - alpha])
     return {
@@ -266,3 +276,40 @@ def paired_difference(
         "table_mean": float(np.mean([a[k] for k in keys])),
         "reference_mean": float(np.mean([b[k] for k in keys])),
     }
+
+
+def paired_over_runs(
+    tables: list[EpisodeTable],
+    reference: EpisodeTable,
+    metric: str = "success",
+    *,
+    n_boot: int = 2000,
+    confidence: float = 0.95,
+    rng_seed: int = 0,
+    ci: str = "stratified",
+) -> dict:
+    """A method's paired difference against ``reference`` (GUIDANCE) over its training runs (SPEC
+    §9: the mean over training runs, with its CI): each run in ``tables`` is paired with the
+    reference on the spawns both hold (as ``paired_difference``), and the method's difference is the
+    mean of the runs' differences. The CI resamples pairs within each run and evaluation seed;
+    ``ci="hierarchical"`` also resamples the runs, which carries the spread between training runs
+    into the interval (the honest choice once there are several)."""
+    if ci not in ("stratified", "hierarchical"):
+        raise ValueError(f"ci must be 'stratified' or 'hierarchical', got {ci!r}")
+    if not tables:
+        raise EpisodeTableError("paired_over_runs needs at least one run's table")
+    rng = np.random.default_rng(rng_seed)
+    per_run, boots, pairs = [], [], 0
+    for table in tables:
+        keys, a, b = _matched(table, reference, metric)
+        diff = np.array([a[k] - b[k] for k in keys])
+        per_run.append(float(diff.mean()))
+        boots.append(_boot_means(diff, np.array([k[1] for k in keys]), rng, n_boot))
+        pairs += len(keys)
+    boot = np.stack(boots, axis=1)  # [n_boot, runs]
+    if ci == "hierarchical":
+        boot = np.take_along_axis(boot, rng.integers(0, len(tables), size=boot.shape), axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(boot.mean(axis=1), [alpha, 1.0 - alpha])
+    return {"metric": metric, "mean": float(np.mean(per_run)), "ci_low": float(low),
+            "ci_high": float(high), "per_run": per_run, "pairs": pairs, "ci_method": ci}

@@ -5,7 +5,8 @@
 RUNS are evaluation run dirs or any dirs above them (a Hydra multirun dir): every folder holding an
 `eval_meta.json` is a run. Writes, in --out:
 
-    report.md          main table beside the paper's, one table + plot per sweep, zero-shot by density
+    report.md          main table beside the paper's, every method minus GUIDANCE on the same spawns
+                       (when GUIDANCE is among the runs), one table + plot per sweep, zero-shot by density
     <suite>.png        success and collision against the perturbation, a line per method, CI bands
     summary.json       the recomputed per-(suite, method, setting) summaries
     marl_eval.json     the raw per-episode data in InstaDeep marl-eval's format
@@ -36,6 +37,7 @@ from pursuit.reporting.tables import (
     display_name,
     main_table,
     marl_eval_json,
+    paired_table,
     plot_sweep,
     sweep_series,
     sweep_table,
@@ -166,6 +168,13 @@ def write_report(
             md += [f"## Main benchmark (stage {', '.join(map(str, stages))})", "",
                    "Not the paper's Stage-5 game: the paper's rows are for reference only.", ""]
         md += [*main_table(results), ""]
+    paired = paired_table(results, n_boot=n_boot, ci=ci)
+    if paired:
+        md += ["## Paired against GUIDANCE", "",
+               "Each method's success and collision minus GUIDANCE's on the same spawns (the same "
+               "setting, evaluation seed and episode index), the mean over its training runs with a "
+               f"95 % bootstrap CI ({ci}); GUIDANCE is the prior every residual actor starts from.", "",
+               *paired, ""]
     plots, all_series = {}, {}
     sweeps = SUITES[1:]  # the protocol's order after main
     for suite in [s for s in sweeps if s in results] + sorted(

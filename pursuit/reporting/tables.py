@@ -1,5 +1,5 @@
 """The report's content from gathered results: the paper's reference numbers, the Markdown tables
-(main, sweeps, zero-shot), the sweep plots and the marl-eval export.
+(main, sweeps, zero-shot, paired against GUIDANCE), the sweep plots and the marl-eval export.
 
 Kept apart from `pursuit.reporting.report`, which finds evaluation runs, gathers their episode tables and
 writes the report; everything here is a pure function of the gathered ``results``.
@@ -12,6 +12,7 @@ import re
 import numpy as np
 
 from pursuit.baselines.registry import SCRIPTED
+from pursuit.evaluation import metrics
 
 # SPEC §9, the paper's Stage-5 table: (mean, std) over 3 seeds x 500 episodes.
 PAPER_MAIN = {
@@ -256,6 +257,51 @@ def zeroshot_table(by_method: dict) -> list[str]:
             f"{_fmt(mt['steps'], 1)} | {_fmt(mt['return'], 2)} |"
         )
     return lines + ["", f"For comparison, {PAPER_ZEROSHOT_NOTE}."]
+
+
+PAIRED_REFERENCE = "guidance"  # SPEC §9: every row is read against GUIDANCE on the same spawns
+
+
+def _runs_of(entry: dict) -> list:
+    """A gathered method's episode table, one table per training run (a single run: one table)."""
+    table = entry["table"]
+    if entry["unit"] != "run":
+        return [table]
+    return [metrics.select(table, table["unit"] == u) for u in dict.fromkeys(table["unit"].tolist())]
+
+
+def _signed(d: dict) -> str:
+    return f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]"
+
+
+def paired_table(results: dict, *, n_boot: int = 2000, ci: str = "stratified") -> list[str]:
+    """Each method minus GUIDANCE on the same spawns, per suite and setting (SPEC §9): success and
+    collision, the mean over the method's training runs with its CI
+    (``metrics.paired_over_runs``), and each run's own difference. Empty without GUIDANCE."""
+    lines = ["| suite | setting | method | success − GUIDANCE | collision − GUIDANCE | per run (success) | "
+             "runs | pairs |", "|---|---|---|---|---|---|---|---|"]
+    for suite, by_method in results.items():
+        if PAIRED_REFERENCE not in by_method:
+            continue
+        reference = by_method[PAIRED_REFERENCE]["table"]
+        for method in method_order(m for m in by_method if m != PAIRED_REFERENCE):
+            entry = by_method[method]
+            runs = _runs_of(entry)
+            for setting in entry["settings"]:
+                ref = metrics.select(reference, reference["setting"] == setting)
+                tables = [metrics.select(t, t["setting"] == setting) for t in runs]
+                if metrics.num_rows(ref) == 0 or not all(metrics.num_rows(t) for t in tables):
+                    continue
+                try:
+                    d = {m: metrics.paired_over_runs(tables, ref, m, n_boot=n_boot, ci=ci)
+                         for m in ("success", "collision")}
+                except metrics.EpisodeTableError:  # evaluated on other seeds: nothing to pair
+                    continue
+                per_run = " / ".join(f"{x:+.3f}" for x in d["success"]["per_run"])
+                cells = [suite, setting, display_name(method), _signed(d["success"]),
+                         _signed(d["collision"]), per_run, str(len(tables)), str(d["success"]["pairs"])]
+                lines.append("| " + " | ".join(cells) + " |")
+    return lines if len(lines) > 2 else []
 
 
 def marl_eval_json(results: dict) -> dict:
