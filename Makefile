@@ -22,8 +22,9 @@ $(STAMP): pyproject.toml
 
 # The main job, ~9 minutes on one core (9.5 measured 2026-12-17, with the setup check): (1) train
 # OURS-LITE from scratch on Stage 1 of the Stage-5 map for 3 minutes and evaluate it there; (2) evaluate the shipped Stage-5 OURS-LITE checkpoint
-# (models/ours_lite_s0, docs/results.md) and APF+PN on 100 Stage-5 episodes each, with a report;
-# (3) render one Stage-5 episode of each. Each run starts afresh in $(OUT), so it is repeatable.
+# (models/ours_lite_s0, docs/results.md), GUIDANCE and APF+PN on the same 100 Stage-5 episodes, with
+# a report whose first lines say in words whether each beat GUIDANCE (paired on those episodes);
+# (3) render one Stage-5 episode of OURS-LITE and of APF+PN. Each run starts afresh in $(OUT), so it is repeatable.
 SHIPPED ?= models/ours_lite_s0
 demo: $(STAMP)
 	rm -rf $(OUT)
@@ -32,6 +33,8 @@ demo: $(STAMP)
 		episodes=100 seeds=[0] method=ours_lite_3min tracker.backend=csv hydra.run.dir=$(OUT)/eval_train
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval checkpoint=$(SHIPPED) suite=main episodes=100 seeds=[0] \
 		tracker.backend=csv hydra.run.dir=$(OUT)/eval/shipped
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval baseline=guidance suite=main episodes=100 seeds=[0] \
+		tracker.backend=csv hydra.run.dir=$(OUT)/eval/guidance
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval baseline=apf_pn suite=main episodes=100 seeds=[0] \
 		tracker.backend=csv hydra.run.dir=$(OUT)/eval/apf_pn
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval_train --out $(OUT)/report_train --episode-steps 600
@@ -42,7 +45,7 @@ demo: $(STAMP)
 		out=$(OUT)/render/apf_pn
 	$(VENV)/bin/pursuit-map preview stage5 --out $(OUT)/report/stage5.png
 	@echo "demo: training log in $(OUT)/train; reports in $(OUT)/report_train/report.md (3-minute run, Stage 1)"
-	@echo "      and $(OUT)/report/report.md (shipped OURS-LITE and APF+PN, Stage 5); episodes in $(OUT)/render"
+	@echo "      and $(OUT)/report/report.md (shipped OURS-LITE, GUIDANCE and APF+PN, Stage 5); episodes in $(OUT)/render"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check pursuit tests benchmarks launch hydra_plugins

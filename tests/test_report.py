@@ -8,7 +8,7 @@ from matplotlib.image import imread
 
 from pursuit.evaluation import metrics
 from pursuit.reporting.report import main, write_report
-from pursuit.reporting.tables import PAPER_MAIN, marl_eval_json, plot_sweep
+from pursuit.reporting.tables import PAPER_MAIN, marl_eval_json, paired_verdicts, plot_sweep
 
 SUITES = {
     "main": ("none", [None]),
@@ -183,10 +183,26 @@ def test_every_method_is_read_against_guidance_on_the_same_spawns(tmp_path):
     assert cells[3].startswith("-0.125 [") and cells[4].startswith("+0.125 [")
     assert cells[5:] == ["+0.000 / -0.250", "2", "16"]
     assert "| main | nominal | GUIDANCE |" not in text
+    rep = write_report([tmp_path / "g", tmp_path / "o0", tmp_path / "o1"], tmp_path / "r1", n_boot=200)
+    assert len(rep.verdicts) == 1 and rep.verdicts[0].startswith("main/nominal: ")
+    assert "on the same 16 spawns (success -0.125 [" in rep.verdicts[0]
     # Without GUIDANCE among the runs there is nothing to pair: no section.
     write_run(tmp_path / "alone" / "o", "ours_lite", 0, "main")
     alone = write_report([tmp_path / "alone"], tmp_path / "r2", n_boot=50).markdown.read_text()
     assert "Paired against GUIDANCE" not in alone
+
+
+def test_the_verdict_says_who_won_from_the_paired_ci():
+    def row(low, high):
+        d = {"mean": (low + high) / 2, "ci_low": low, "ci_high": high, "pairs": 500, "per_run": []}
+        return {"suite": "main", "setting": "nominal", "method": "OURS-LITE", "runs": 3,
+                "success": d, "collision": d}
+
+    said = paired_verdicts([row(0.01, 0.1), row(-0.1, -0.01), row(-0.05, 0.05),
+                            {**row(0.01, 0.1), "suite": "delay"}])
+    assert [s.split(": ")[1].split(" on ")[0] for s in said] == [
+        "OURS-LITE beat GUIDANCE", "GUIDANCE beat OURS-LITE",
+        "OURS-LITE and GUIDANCE could not be told apart"]
 
 
 def test_main_heading_names_a_stage_other_than_five(tmp_path):

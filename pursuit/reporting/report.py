@@ -37,7 +37,9 @@ from pursuit.reporting.tables import (
     display_name,
     main_table,
     marl_eval_json,
+    paired_rows,
     paired_table,
+    paired_verdicts,
     plot_sweep,
     sweep_series,
     sweep_table,
@@ -139,6 +141,7 @@ class Report:
     plots: dict[str, Path]
     series: dict[str, dict]
     marl_eval: Path
+    verdicts: list[str] = field(default_factory=list)  # main: each method against GUIDANCE, in words
 
 
 def write_report(
@@ -168,7 +171,8 @@ def write_report(
             md += [f"## Main benchmark (stage {', '.join(map(str, stages))})", "",
                    "Not the paper's Stage-5 game: the paper's rows are for reference only.", ""]
         md += [*main_table(results), ""]
-    paired = paired_table(results, n_boot=n_boot, ci=ci)
+    pairs = paired_rows(results, n_boot=n_boot, ci=ci)
+    paired = paired_table(pairs)
     if paired:
         md += ["## Paired against GUIDANCE", "",
                "Each method's success and collision minus GUIDANCE's on the same spawns (the same "
@@ -208,7 +212,7 @@ def write_report(
     marl.write_text(json.dumps(marl_eval_json(results), allow_nan=False) + "\n")
     if tracker == "wandb":
         _log_to_wandb(out_dir, markdown, plots)
-    return Report(markdown, plots, all_series, marl)
+    return Report(markdown, plots, all_series, marl, paired_verdicts(pairs))
 
 
 def _log_to_wandb(out_dir: Path, markdown: Path, plots: dict[str, Path]) -> None:
@@ -246,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
             args.runs, args.out, n_boot=args.n_boot, ci=args.ci, tracker=args.tracker, episodes=episodes
         )
         archived = archive_runs(find_runs(args.runs), args.archive) if args.archive else []
-        line = f"wrote {report.markdown} ({len(report.plots)} plots) and {report.marl_eval}"
+        line = "\n".join([*report.verdicts,
+                          f"wrote {report.markdown} ({len(report.plots)} plots) and {report.marl_eval}"])
         return line + (f"\narchived {len(archived)} runs in {args.archive}" if archived else "")
 
     return one_line_errors("pursuit-report", body)

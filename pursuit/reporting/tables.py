@@ -274,12 +274,11 @@ def _signed(d: dict) -> str:
     return f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]"
 
 
-def paired_table(results: dict, *, n_boot: int = 2000, ci: str = "stratified") -> list[str]:
+def paired_rows(results: dict, *, n_boot: int = 2000, ci: str = "stratified") -> list[dict]:
     """Each method minus GUIDANCE on the same spawns, per suite and setting (SPEC §9): success and
-    collision, the mean over the method's training runs with its CI
-    (``metrics.paired_over_runs``), and each run's own difference. Empty without GUIDANCE."""
-    lines = ["| suite | setting | method | success − GUIDANCE | collision − GUIDANCE | per run (success) | "
-             "runs | pairs |", "|---|---|---|---|---|---|---|---|"]
+    collision as ``metrics.paired_over_runs`` gives them (the mean over the method's training runs,
+    its CI, each run's own). Empty without GUIDANCE; a setting GUIDANCE lacks is left out."""
+    rows = []
     for suite, by_method in results.items():
         if PAIRED_REFERENCE not in by_method:
             continue
@@ -297,11 +296,40 @@ def paired_table(results: dict, *, n_boot: int = 2000, ci: str = "stratified") -
                          for m in ("success", "collision")}
                 except metrics.EpisodeTableError:  # evaluated on other seeds: nothing to pair
                     continue
-                per_run = " / ".join(f"{x:+.3f}" for x in d["success"]["per_run"])
-                cells = [suite, setting, display_name(method), _signed(d["success"]),
-                         _signed(d["collision"]), per_run, str(len(tables)), str(d["success"]["pairs"])]
-                lines.append("| " + " | ".join(cells) + " |")
-    return lines if len(lines) > 2 else []
+                rows.append({"suite": suite, "setting": setting, "method": display_name(method),
+                             "runs": len(tables), **d})
+    return rows
+
+
+def paired_table(rows: list[dict]) -> list[str]:
+    """``paired_rows`` as a Markdown table (empty when there is nothing to pair)."""
+    if not rows:
+        return []
+    lines = ["| suite | setting | method | success − GUIDANCE | collision − GUIDANCE | per run (success) | "
+             "runs | pairs |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        per_run = " / ".join(f"{x:+.3f}" for x in r["success"]["per_run"])
+        cells = [r["suite"], r["setting"], r["method"], _signed(r["success"]), _signed(r["collision"]),
+                 per_run, str(r["runs"]), str(r["success"]["pairs"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def paired_verdicts(rows: list[dict], suite: str = "main") -> list[str]:
+    """One sentence per method of ``suite``: whether it beat GUIDANCE on the same spawns (the
+    success CI above zero), lost to it (below), or could not be told apart."""
+    out = []
+    for r in (r for r in rows if r["suite"] == suite):
+        d = r["success"]
+        if d["ci_low"] > 0:
+            word = f"{r['method']} beat GUIDANCE"
+        elif d["ci_high"] < 0:
+            word = f"GUIDANCE beat {r['method']}"
+        else:
+            word = f"{r['method']} and GUIDANCE could not be told apart"
+        out.append(f"{suite}/{r['setting']}: {word} on the same {d['pairs']} spawns (success "
+                   f"{_signed(d)}, collision {_signed(r['collision'])}; {r['runs']} run(s))")
+    return out
 
 
 def marl_eval_json(results: dict) -> dict:
