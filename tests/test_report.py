@@ -24,7 +24,7 @@ def success_count(method, train_seed, k):
     return 1 if method == "apf_pn" else 4 - k - train_seed
 
 
-def write_run(job_dir, method, train_seed, suite, stage=None):
+def write_run(job_dir, method, train_seed, suite, stage=None, failure_kind=None):
     parameter, values = SUITES[suite]
     names = ["nominal" if v is None else f"{parameter}={v}" for v in values]
     meta = {
@@ -52,6 +52,8 @@ def write_run(job_dir, method, train_seed, suite, stage=None):
                 "timeout": np.zeros(EPISODES, bool), "steps": np.full(EPISODES, 100 + 10 * k),
                 "return": np.ones(EPISODES), "time_to_capture": np.where(success, 10.0, np.nan),
             }))  # fmt: skip
+            if failure_kind is not None:
+                rows[-1]["collision_kind"] = np.where(success, "", failure_kind)
         metrics.write_csv(metrics.concat_tables(rows), job_dir / "settings" / name / "episodes.csv")
 
 
@@ -173,10 +175,13 @@ def test_cli_writes_report_and_refuses_empty_dirs(report, tmp_path, capsys):
 def test_every_method_is_read_against_guidance_on_the_same_spawns(tmp_path):
     """GUIDANCE captures on all 4 x 2 spawns of `main`; OURS-LITE's two runs on 4/4 and 3/4 of
     them: paired differences 0 and -0.25 per run, -0.125 for the method; collision the mirror."""
-    write_run(tmp_path / "g", "guidance", 0, "main")
+    write_run(tmp_path / "g", "guidance", 0, "main", failure_kind="shield")
     for seed in (0, 1):
-        write_run(tmp_path / f"o{seed}", "ours_lite", seed, "main")
+        write_run(tmp_path / f"o{seed}", "ours_lite", seed, "main", failure_kind="team")
     text = write_report([tmp_path], tmp_path / "report", n_boot=200, episodes=None).markdown.read_text()
+    # How the episodes ended: OURS-LITE's 2 of 16 failures were teammate crashes; GUIDANCE had none.
+    assert "| OURS-LITE | 16 | 0.875 | 0.000 | 0.125 | 0.000 | 0.000 |" in text
+    assert "| GUIDANCE | 8 | 1.000 | 0.000 | 0.000 | 0.000 | 0.000 |" in text
     assert "## Paired against GUIDANCE" in text
     row = next(line for line in text.splitlines() if line.startswith("| main | nominal | OURS-LITE |"))
     cells = [c.strip() for c in row.strip("|").split("|")]

@@ -35,6 +35,7 @@ from pursuit.evaluation.config import SUITES
 from pursuit.reporting.tables import (
     SWEEP_LABELS,
     display_name,
+    failure_table,
     main_table,
     marl_eval_json,
     paired_rows,
@@ -171,6 +172,11 @@ def write_report(
             md += [f"## Main benchmark (stage {', '.join(map(str, stages))})", "",
                    "Not the paper's Stage-5 game: the paper's rows are for reference only.", ""]
         md += [*main_table(results), ""]
+    failures = failure_table(results)
+    if failures:
+        md += ["### How the `main` episodes ended", "",
+               "Fractions of each method's episodes; a collision by its kind (SPEC §2: an occupied voxel, "
+               "a teammate, the shield's clearance).", "", *failures, ""]
     pairs = paired_rows(results, n_boot=n_boot, ci=ci)
     paired = paired_table(pairs)
     if paired:

@@ -332,6 +332,28 @@ def paired_verdicts(rows: list[dict], suite: str = "main") -> list[str]:
     return out
 
 
+FAILURE_KINDS = ("obstacle", "team", "shield")  # the episode table's collision_kind values
+
+
+def failure_table(results: dict, suite: str = "main") -> list[str]:
+    """How each method's episodes of ``suite`` ended, as fractions of all its episodes (pooled over
+    runs and evaluation seeds): success, a collision by kind (an occupied voxel, a teammate, the
+    shield's clearance: SPEC §2), and timeout. Empty where the tables carry no collision kind."""
+    by_method = results.get(suite, {})
+    lines = [f"| method | episodes | success | {' | '.join(FAILURE_KINDS)} | timeout |",
+             "|---|---|---|" + "---|" * (len(FAILURE_KINDS) + 1)]
+    for method in method_order(by_method):
+        table = by_method[method]["table"]
+        if "collision_kind" not in table:
+            continue
+        n = metrics.num_rows(table)
+        kinds = table["collision_kind"][table["collision"]]
+        cells = [f"{table['success'].mean():.3f}",
+                 *(f"{(kinds == k).sum() / n:.3f}" for k in FAILURE_KINDS), f"{table['timeout'].mean():.3f}"]
+        lines.append(f"| {display_name(method)} | {n} | " + " | ".join(cells) + " |")
+    return lines if len(lines) > 2 else []
+
+
 def marl_eval_json(results: dict) -> dict:
     """{"pursuit": {task: {algorithm: {run: {"step_0": {...}, "absolute_metrics": {...}}}}}}, one task per
     (suite, setting), one run per unit; metric lists hold one value per episode."""
