@@ -393,3 +393,31 @@ def test_a_teammate_behind_a_wall_dead_or_out_of_range_is_not_read():
     observed = torch.minimum(sensing.lidar(pos, torch.zeros(1, 2)),
                              sensing.body_ranges(pos, torch.zeros(1, 2), torch.ones(1, 2, dtype=torch.bool)))
     assert observed[0, 0, ahead] == pytest.approx(3.0 / RANGE, abs=1e-5)
+
+
+def test_a_batch_of_teams_reads_each_teammate_as_the_brute_force_reference():
+    """64 sub-envs of 4 pursuers in open space, some dead: each live sensor's reading on every ray
+    is the nearest live teammate within range whose direction's nearest ray (by angle, brute
+    force) is that ray, else 1; a dead sensor reads 1 everywhere."""
+    occ = torch.zeros(14, 14, 10, dtype=torch.bool)
+    sensing = Sensing(VoxelMap(occ))
+    gen = torch.Generator().manual_seed(3)
+    centre = torch.tensor([42.0, 42.0, 30.0])
+    pos = centre + (torch.rand(64, 4, 3, generator=gen) - 0.5) * torch.tensor([70.0, 70.0, 50.0])
+    yaw = (torch.rand(64, 4, generator=gen) - 0.5) * 8
+    alive = torch.rand(64, 4, generator=gen) > 0.2
+    got = sensing.body_ranges(pos, yaw, alive)
+    want = torch.ones(64, 4, 26)
+    for e in range(64):
+        for i in range(4):
+            for j in range(4):
+                rel = pos[e, j] - pos[e, i]
+                dist = float(rel.norm())
+                if i == j or not (alive[e, i] and alive[e, j]) or dist >= RANGE:
+                    continue
+                c, s = math.cos(yaw[e, i]), math.sin(yaw[e, i])
+                body = torch.tensor([c * rel[0] + s * rel[1], c * rel[1] - s * rel[0], rel[2]])
+                ray = int(sector_reference(body[None])[0])
+                want[e, i, ray] = min(float(want[e, i, ray]), dist / RANGE)
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=0)
+    assert (got[~alive] == 1).all()

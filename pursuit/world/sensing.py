@@ -112,7 +112,7 @@ class Sensing:
         far_plane = tables["far_plane"].clone()
         far_plane[0] = math.inf
         self._tables = {**tables, "far_plane": far_plane, **self._constants()}
-        self._pairs: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._pairs: dict[int, tuple[torch.Tensor, ...]] = {}
         self.to(device)
 
     def _cache_problem(self, tables) -> str | None:
@@ -317,46 +317,62 @@ class Sensing:
         The caller takes the minimum with :meth:`lidar`, so the nearer body wins in each sector.
         A dead sensor reads 1 on every ray (its LiDAR reading is what the env keeps for it)."""
         pos = self._points(pos, "pos")
-        n = pos.shape[-2]
-        others, pair_of = self._team_pairs(n)
+        lead, n = pos.shape[:-2], pos.shape[-2]
+        others, pair_of, first, second = self._team_pairs(n)
+        # index_select on flattened indices throughout: on the CPU advanced indexing (aten::index)
+        # cost 3-4x as much for the same gathers (4,096 sub-envs, one thread).
+        team = pos.reshape(-1, n, 3)
         # Line of sight once per unordered pair (it is symmetric), and only for the pairs within
-        # range (a fraction of them in a spread-out team): [..., P] -> [..., i, others].
-        first, second = torch.triu_indices(n, n, 1, device=self.device)
-        a, b = pos[..., first, :], pos[..., second, :]
-        near = ((a - b) ** 2).sum(-1) < self.lidar_range**2
+        # range (a fraction of them in a spread-out team): [B, P] -> [B, i, others].
+        a, b = team.index_select(1, first), team.index_select(1, second)
+        sq = ((a - b) ** 2).sum(-1)  # [B, P]
+        near = sq < self.lidar_range**2
         sight = torch.zeros_like(near)
-        sight[near] = self.line_of_sight(a[near], b[near])
-        sight = sight[..., pair_of]
-        rel = pos[..., others, :] - pos.unsqueeze(-2)  # [..., i, n - 1, 3]: from i to each other
+        which = near.view(-1).nonzero().squeeze(-1)
+        if which.numel():
+            sight.view(-1).index_copy_(0, which, self.line_of_sight(
+                a.reshape(-1, 3).index_select(0, which), b.reshape(-1, 3).index_select(0, which)))
+        flat_pairs = pair_of.view(-1)
+        sight = sight.index_select(1, flat_pairs).view(-1, n, n - 1)
+        rel = team.index_select(1, others.view(-1)).view(-1, n, n - 1, 3) - team.unsqueeze(-2)
         dist = rel.norm(dim=-1)
-        psi = torch.as_tensor(yaw, device=self.device, dtype=pos.dtype).unsqueeze(-1)
+        psi = torch.as_tensor(yaw, device=self.device, dtype=pos.dtype).expand(*lead, n).reshape(-1, n, 1)
         c, s = torch.cos(psi), torch.sin(psi)
         # Into i's yaw frame (the rays are yaw-rotated only, as in lidar()).
         x, y, z = rel.unbind(-1)
         body = torch.stack([c * x + s * y, c * y - s * x, z], -1)
-        sector = self._nearest_ray(body)  # [..., i, n - 1]
-        alive = alive.to(self.device, torch.bool)
-        seen = alive[..., others] & alive.unsqueeze(-1) & (dist < self.lidar_range) & sight
+        sector = self._nearest_ray(body)  # [B, i, n - 1]
+        alive = torch.as_tensor(alive, device=self.device, dtype=torch.bool).expand(*lead, n).reshape(-1, n)
+        seen = (alive.index_select(1, others.view(-1)).view(-1, n, n - 1) & alive.unsqueeze(-1)
+                & (dist < self.lidar_range) & sight)
         reading = dist.div_(self.lidar_range).masked_fill_(~seen, 1.0)
         out = torch.ones(*reading.shape[:-1], NUM_RAYS, dtype=pos.dtype, device=self.device)
-        return out.scatter_reduce_(-1, sector, reading, reduce="amin")
+        return out.scatter_reduce_(-1, sector, reading, reduce="amin").reshape(*lead, n, NUM_RAYS)
 
     def _nearest_ray(self, v: torch.Tensor) -> torch.Tensor:
         """The ray [...] nearest in angle to each direction v [..., 3] (in the rays' frame), in
         closed form instead of 26 dot products: a ray is sign(v) on a set of k axes, and its cosine
         with v is (sum of |v| over the set) / sqrt(k), so the best set of each size is the k largest
-        |v_i|; the best of the three sizes wins."""
+        |v_i|; the best of the three sizes wins (the smaller set at a tie)."""
         a = v.abs()
-        top = a.sort(-1, descending=True).values
-        score = top.cumsum(-1) * self._inv_sqrt_k  # [..., 3]: the best cosine (times |v|) per size
-        threshold = top.gather(-1, score.argmax(-1, keepdim=True))
-        axis = (a >= threshold).to(torch.long) * torch.sign(v).to(torch.long)  # [..., 3] in {-1, 0, 1}
+        a0, a1, a2 = a.unbind(-1)
+        # The three |v_i| in descending order by min / max (exact; a sort of 3 cost 4x as much).
+        hi, lo = torch.maximum(a0, a1), torch.minimum(a0, a1)
+        top1, low3 = torch.maximum(hi, a2), torch.minimum(lo, a2)
+        mid = torch.maximum(lo, torch.minimum(hi, a2))
+        k = self._inv_sqrt_k
+        two = top1 + mid
+        s1, s2, s3 = top1 * k[0], two * k[1], (two + low3) * k[2]
+        threshold = torch.where((s1 >= s2) & (s1 >= s3), top1, torch.where(s2 >= s3, mid, low3))
+        axis = (a >= threshold.unsqueeze(-1)).to(torch.long) * torch.sign(v).to(torch.long)
         code = (axis[..., 0] + 1) * 9 + (axis[..., 1] + 1) * 3 + (axis[..., 2] + 1)
-        return self._ray_of_offset[code]
+        return self._ray_of_offset.index_select(0, code.view(-1)).view_as(code)
 
-    def _team_pairs(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def _team_pairs(self, n: int) -> tuple[torch.Tensor, ...]:
+        """(others, pair_of, first, second) of a team of n (``team_pairs``, ``torch.triu_indices``)."""
         if n not in self._pairs:
-            self._pairs[n] = tuple(t.to(self.device) for t in team_pairs(n))
+            first, second = torch.triu_indices(n, n, 1)
+            self._pairs[n] = tuple(t.to(self.device) for t in (*team_pairs(n), first, second))
         return self._pairs[n]
 
     def line_of_sight(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -376,9 +392,10 @@ class Sensing:
         r = self._los_radius
         listed = (o.abs() <= r).all(-1)
         oc = o.clamp(-r, r) + r
-        k = self._los_lut[(oc[:, 0] * (2 * r + 1) + oc[:, 1]) * (2 * r + 1) + oc[:, 2]]
+        # index_select, not advanced indexing: 3-4x cheaper on the CPU for the same gather.
+        k = self._los_lut.index_select(0, (oc[:, 0] * (2 * r + 1) + oc[:, 1]) * (2 * r + 1) + oc[:, 2])
         column = start[:, 0] * self.map.shape[1] + start[:, 1]
-        word = self._los.reshape(-1)[column * self._los.shape[1] + k.clamp(min=0)]
+        word = self._los.view(-1).index_select(0, column * self._los.shape[1] + k.clamp(min=0))
         seen = ((word >> start[:, 2].to(word.dtype)) & 1).bool()
         close = ((a - b) ** 2).sum(-1) <= self.visibility_range**2
         return (seen & listed & (k >= 0) & in_a & in_b & close).reshape(lead)
