@@ -101,6 +101,10 @@ class ModelConfig:
     # > 0: the action form's std is learned (one log-std per axis, from explore_std) and held at or
     # above this floor; 0: explore_std stays constant.
     min_std: float = 0.0
+    # Set: the action form's constant std is annealed linearly in frames, from explore_std at the
+    # run's first frame to this at train.total_frames, so the last batches' sampled policy is near
+    # the greedy one an evaluation reads (train.set_exploration_std). None: constant.
+    explore_std_final: float | None = None
     # The action form's likelihood: "normal" (the sampled value, clipped by the env) or "clipped"
     # (models.ClippedNormal: the clipped value and its censored likelihood).
     action_likelihood: str = "normal"

@@ -127,6 +127,15 @@ def validate(cfg) -> None:
         raise ConfigError(f"model.min_std={cfg.model.min_std} must lie in [0, model.explore_std="
                           f"{cfg.model.explore_std}]: the learned std starts at explore_std and is held "
                           f"at or above min_std (0 keeps the std constant)")
+    final = cfg.model.get("explore_std_final")
+    if final is not None:
+        if not 0 < final <= UPPER_BOUNDS["model.explore_std"][0]:
+            raise ConfigError(f"model.explore_std_final={final} must be a positive std in action units "
+                              f"(<= {UPPER_BOUNDS['model.explore_std'][0]}); null keeps explore_std constant")
+        if not (cfg.model.guidance_prior and cfg.model.prior_form == "action" and cfg.model.min_std == 0):
+            raise ConfigError("model.explore_std_final anneals the constant std of the action-form residual "
+                              "actor: it needs model.guidance_prior=true, model.prior_form=action and "
+                              "model.min_std=0 (a learned std is not annealed)")
     if cfg.model.guidance_prior and "guidance" not in observation_blocks(cfg):
         raise ConfigError("model.guidance_prior=true needs the guidance block in the actor's observation; "
                           "add it to baseline.blocks or set model.guidance_prior=false")

@@ -100,11 +100,14 @@ def test_typo_and_wrong_type_fail_at_composition():
         ("train.curriculum.start_stage=4", "train.curriculum.start_stage"),
         ("logger.backend=mlflow", "logger.backend"),
         ("baseline.blocks=[lidar,target_dp]", "model.guidance_prior"),
+        ("model.explore_std_final=0", "model.explore_std_final"),
+        ("model.explore_std_final=0.01 model.min_std=0.01", "model.explore_std_final"),
     ],
 )
 def test_validate_names_the_bad_key(override, key):
-    extra = {"start_stage": "train.curriculum.final_stage=3", "target_dp": "model.guidance_prior=true"}
-    cfg = make(override, *[v for k, v in extra.items() if k in override])
+    extra = {"start_stage": "train.curriculum.final_stage=3", "target_dp": "model.guidance_prior=true",
+             "explore_std_final": "model.guidance_prior=true"}
+    cfg = make(*override.split(), *[v for k, v in extra.items() if k in override])
     with pytest.raises(pc.ConfigError, match=key.replace(".", r"\.")) as info:
         checks.validate(cfg)
     assert "\n" not in str(info.value)

@@ -207,6 +207,34 @@ def test_a_critic_burn_in_leaves_the_actor_as_it_is_and_the_lr_waits(tmp_path):
     assert not same(first, second, "policy")
 
 
+def test_an_annealed_std_falls_linearly_and_the_loss_samples_at_it(tmp_path):
+    """model.explore_std_final: over 4 batches of 128 frames the std the next batch samples at is
+    0.2 -> 0.02 linearly in frames (0.155, 0.11, 0.065, 0.02), the checkpointed actor holds it, and
+    the loss reads the same tensor (its log-probabilities are the collecting policy's)."""
+    from pursuit.training.builders import make_critic, make_env, make_loss, make_policy
+    from pursuit.training.models import ResidualCommand
+    from pursuit.training.train import set_exploration_std
+
+    over = ["train.total_frames=512", "train.checkpoint_every=1", "train.keep_checkpoints=4",
+            "model.guidance_prior=true", "model.explore_std=0.2", "model.explore_std_final=0.02"]
+    job = tmp_path / "anneal"
+    train(make_cfg(*over), job)
+    assert scalars(job, "train/explore_std") == pytest.approx([0.155, 0.11, 0.065, 0.02])
+    last = load_checkpoint(job / "checkpoints" / "iter_0000004.pt")["policy"]
+    assert [float(v) for k, v in last.items() if k.endswith("std")] == pytest.approx([0.02])
+
+    cfg = make_cfg(*over)
+    env = make_env(cfg, 4)
+    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
+    loss = make_loss(cfg, policy, critic)
+    assert set_exploration_std(policy, cfg.model, 256, 512) == pytest.approx(0.11)
+    stds = [v for k, v in loss.actor_network_params.flatten_keys().items() if k.endswith("std")]
+    assert [float(v) for v in stds] == pytest.approx([0.11])
+    assert [float(m.std) for m in policy.modules() if isinstance(m, ResidualCommand)] == pytest.approx([0.11])
+    cfg.model.explore_std_final = None
+    assert set_exploration_std(policy, cfg.model, 256, 512) is None
+
+
 def test_the_burn_in_counts_from_the_last_promotion():
     from pursuit.training.curriculum import Curriculum
     from pursuit.training.train import critic_burn_in_end

@@ -97,6 +97,12 @@ class ResidualCommand(nn.Module):
         else:
             self.register_buffer("std", torch.tensor(float(explore_std)))
 
+    def set_std(self, std: float) -> None:
+        """The constant std, in place (``model.explore_std_final`` anneals it between batches)."""
+        if self.min_std > 0:
+            raise ValueError("a learned std (model.min_std > 0) is not set from outside")
+        self.std.fill_(float(std))
+
     def forward(self, observation: torch.Tensor, net: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         loc = self.prior.command(observation) + self.residual_scale * torch.tanh(net)
         if self.min_std > 0:

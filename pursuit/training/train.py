@@ -51,6 +51,7 @@ from pursuit.training.builders import (
 from pursuit.training.curriculum import Curriculum
 from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
 from pursuit.training.lr_schedules import current_lr, lr_factor, step_schedule
+from pursuit.training.models import ResidualCommand
 from pursuit.world.cache import remove_orphan_temp_files
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -88,6 +89,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                                                   loss_module, optim, scheduler, curriculum)
         say(f"resuming {resume_path} at iteration {iteration}, {frames} frames")
     set_stage(env, curriculum.stage)
+    set_exploration_std(policy, cfg.model, frames, cfg.train.total_frames)
     if iteration >= n_iterations:
         say(f"{resume_path} already holds all {n_iterations} iterations; nothing to do")
         return payload["metrics"]
@@ -140,6 +142,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                                       planned_steps, cfg.algorithm.target_kl)
         if actor_learns:  # the adaptive lr reads the actor's KL, which a burn-in holds at zero
             step_schedule(scheduler, training_tds)
+        # After the update, which read this batch's log-probabilities at the std that sampled it.
+        explore_std = set_exploration_std(policy, cfg.model, frames, cfg.train.total_frames)
         collector.update_policy_weights_()
         times["update"] = time.perf_counter() - update_start
 
@@ -154,6 +158,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                                 frames, iteration, cfg.model.residual_scale,
                                 gated=cfg.train.curriculum.visibility_gate)
         metrics["train/actor_learns"] = float(actor_learns)
+        if explore_std is not None:
+            metrics["train/explore_std"] = explore_std  # the std the next batch samples at
         if logger is not None and iteration % cfg.logger.log_every == 0:
             logger.log_metrics(metrics, step=frames)
         progress.update(data.numel(), frames, metrics, now)
@@ -190,6 +196,22 @@ def ppo_epochs(update, replay_buffer, planned_steps: int, target_kl: float | Non
         if target_kl is not None and abs(float(training_tds[-1]["kl_approx"])) > target_kl:
             break
     return training_tds
+
+
+def set_exploration_std(policy, model_cfg, frames: int, total_frames: int) -> float | None:
+    """``model.explore_std_final``: the action form's constant std after ``frames`` frames, linear
+    from ``model.explore_std`` at frame 0 to ``explore_std_final`` at ``train.total_frames``,
+    written into the actor (``ResidualCommand.set_std``; the loss reads the same tensor). Returns
+    it; None when the std is constant. A resumed run recomputes it from its frame count."""
+    final = model_cfg.get("explore_std_final")
+    if final is None:
+        return None
+    start = float(model_cfg.explore_std)
+    std = start + (float(final) - start) * min(1.0, frames / total_frames)
+    for module in policy.modules():
+        if isinstance(module, ResidualCommand):
+            module.set_std(std)
+    return std
 
 
 def critic_burn_in_end(curriculum, burn_in_frames: int) -> int:
