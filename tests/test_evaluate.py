@@ -337,7 +337,13 @@ def test_compaction_continues_the_running_episodes_exactly(policy, tmp_path):
         outcomes.append(run_episodes(env, actor, 160, check_every=4, rebuild=rebuild, min_envs=1))
     full, compacted = outcomes
     for key in full:
-        assert torch.equal(full[key], compacted[key]), key
+        if key == "return":
+            # The same episodes, but a float32 product's rounding may depend on the batch's size
+            # (the BLAS kernel's blocking; seen with APF+PN's straight-line guidance): returns
+            # agree to 1e-5, every outcome and step count exactly.
+            torch.testing.assert_close(full[key], compacted[key], atol=1e-5, rtol=0)
+        else:
+            assert torch.equal(full[key], compacted[key]), key
     assert len(built) > 3, f"compaction never moved the episodes: {built}"  # the 1 + 2 builds above
     steps = full["steps"]
     assert steps.min() < steps.max() / 2, "the episodes must end at different steps"
