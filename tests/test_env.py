@@ -391,3 +391,54 @@ def test_a_cpu_env_with_several_threads_warns_once(monkeypatch):
             make_env(1)  # once per process
     finally:
         torch.set_num_threads(threads)
+
+
+def test_an_env_that_reads_fewer_blocks_computes_the_same_episodes():
+    """observed_blocks (a 50-D profile) and critic_state=False: the same episodes as the full env,
+    step for step (same rewards, outcomes and the profile's channels); the team-coupled blocks no
+    reader reads and the unread critic state are zeros; a read critic state keeps every block."""
+    from pursuit.env.layout import BLOCKS, PROFILES, indices
+
+    m, planner, sensing = _shared("tiny")
+    shared = {"voxel_map": m, "planner": planner, "sensing": sensing}
+    full = PursuitEnv({"map": "tiny"}, num_envs=8, **shared)
+    lite = PursuitEnv({"map": "tiny"}, num_envs=8, observed_blocks=PROFILES["lite"], critic_state=False,
+                      **shared)
+    central = PursuitEnv({"map": "tiny"}, num_envs=8, observed_blocks=PROFILES["lite"], **shared)
+    check_env_specs(lite, seed=0)
+    rollouts = []
+    for env in (full, lite, central):
+        env.set_seed(3)
+        gen = torch.Generator().manual_seed(7)
+        td, steps = env.reset(), []
+        for _ in range(40):
+            td["agents", "action"] = _random_actions(gen, 8)
+            step, td = env.step_and_maybe_reset(td)
+            steps.append(step)
+        rollouts.append(torch.stack(steps))
+    a, b, c = rollouts
+    keep = indices(PROFILES["lite"])
+    obs = ("next", "agents", "observation")
+    assert torch.equal(a[obs][..., keep], b[obs][..., keep])
+    for key in (("next", "agents", "reward"), ("next", "done"), ("next", "info", "success")):
+        assert torch.equal(a[key], b[key]), key
+    for name in ("teammates", "slot", "encirclement"):
+        assert (b[obs][..., BLOCKS[name].slice] == 0).all() and (a[obs][..., BLOCKS[name].slice] != 0).any()
+    assert (b["next", "state"] == 0).all()
+    assert torch.equal(a[obs], c[obs]) and torch.equal(a["next", "state"], c["next", "state"])
+    with pytest.raises(ValueError, match="unknown block"):
+        PursuitEnv({"map": "tiny"}, observed_blocks=["lidar", "wings"], **shared)
+
+
+def test_the_training_env_reads_what_the_baseline_reads():
+    from hydra import compose, initialize_config_dir
+
+    from pursuit.config import CONF_DIR
+    from pursuit.training.builders import make_env as make_training_env
+
+    for baseline, skipped, state in (("ours_lite", {"teammates", "slot", "encirclement"}, False),
+                                     ("full_obs", set(), False), ("ctde_mappo", set(), True)):
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+            cfg = compose("config", overrides=["+experiment=tiny", f"baseline={baseline}"])
+        game = make_training_env(cfg, 2).base_env.game
+        assert (set(game.unobserved), game.critic_state) == (skipped, state), baseline

@@ -15,6 +15,7 @@ import torch
 from pursuit.env import dynamics as dyn
 from pursuit.env import frontier
 from pursuit.env.config import GATE_TIMEOUT_STEPS, EnvConfig, EnvConfigError, step_bound
+from pursuit.env.layout import STATE_DIM
 from pursuit.env.observation import ObsScales, build_observation, build_state, tracking_mode
 from pursuit.env.phase_timer import PhaseTimer
 from pursuit.env.reward import CONTRIB_RANGE, capture_quality, largest_angular_gap, pursuit_reward
@@ -54,6 +55,10 @@ class Game:
         # Flat lookup of the clear spawn voxels, for the capped evader spawn.
         self._spawn_grid = torch.zeros(math.prod(tables.shape), dtype=torch.bool, device=self.device)
         self._spawn_grid[tables.flat_voxel(tables.voxel_centre(tables.spawn_voxels))[0]] = True
+        # What the env's readers need (PursuitEnv's observed_blocks and critic_state): the
+        # team-coupled blocks no reader reads are left at zero, and so is an unread critic state.
+        self.unobserved: frozenset = frozenset()
+        self.critic_state = True
         # Per-sub-env values of the swept game parameters (set_sub_env_params), None: the config's.
         self.sub_env_params: dict[str, torch.Tensor] = {}
         self.set_stage(cfg.stage)
@@ -204,7 +209,9 @@ class Game:
         """(actor observations [E, N, 83], critic state [E, 338])."""
         lidar = self.lidar(state) if lidar is None else lidar
         guidance = self.guidance(state) if guidance is None else guidance
-        obs = build_observation(state, lidar, guidance, self.scales)
+        obs = build_observation(state, lidar, guidance, self.scales, self.unobserved)
+        if not self.critic_state:
+            return obs, obs.new_zeros(obs.shape[0], STATE_DIM)
         return obs, build_state(obs, state, self.scales)
 
     # ----- step -----------------------------------------------------------------------------

@@ -106,10 +106,17 @@ def _to_body(v: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Ten
     return torch.stack((cos * x + sin * y, cos * y - sin * x, v[..., 2]), -1)
 
 
+# The team-coupled blocks: a third of the observation's cost at 4,096 sub-envs (their sorts and
+# pairwise geometry), and read by no 50-D policy.
+SKIPPABLE = ("teammates", "slot", "encirclement")
+
+
 def build_observation(
-    state: GameState, lidar: torch.Tensor, guidance_world: torch.Tensor, scales: ObsScales
+    state: GameState, lidar: torch.Tensor, guidance_world: torch.Tensor, scales: ObsScales,
+    skip: frozenset = frozenset(),
 ) -> torch.Tensor:
-    """[E, N, 83] actor observations, block by block per `layout.OBS_LAYOUT`."""
+    """[E, N, 83] actor observations, block by block per `layout.OBS_LAYOUT`. The blocks of
+    ``skip`` (some of ``SKIPPABLE``: ones no reader of this env's observation reads) are zeros."""
     e, n = state.pos.shape[:2]
     yaw = state.yaw
     cos, sin = torch.cos(yaw), torch.sin(yaw)
@@ -129,13 +136,16 @@ def build_observation(
         "self_v": world_to_body(state.vel, yaw - scales.dt * state.yaw_rate) / scales.max_speed,
         "self_a": (body[..., 2, :] * (scales.dt / 2.0) / scales.max_speed).clamp(-1.0, 1.0),
         "imu": torch.stack((sin, cos, state.yaw_rate / scales.yaw_rate_max), -1),
-        "teammates": _teammates(state),
+        "teammates": lidar.new_zeros(e, n, 24) if "teammates" in skip else _teammates(state),
         "guidance": body[..., 3, :],
         "agent_id": torch.eye(n, device=lidar.device, dtype=lidar.dtype).expand(e, n, n),
         "mode": tracking_mode(state, scales.memory_horizon).unsqueeze(-1).to(lidar.dtype),
         "delay": (state.since_seen.to(lidar.dtype) / scales.memory_horizon).clamp(max=1.0).unsqueeze(-1),
     }
-    blocks["slot"], blocks["encirclement"] = _slot_and_encirclement(state, scales.slot_radius)
+    if {"slot", "encirclement"} <= skip:
+        blocks["slot"], blocks["encirclement"] = lidar.new_zeros(e, n, 7), lidar.new_zeros(e, n, 2)
+    else:
+        blocks["slot"], blocks["encirclement"] = _slot_and_encirclement(state, scales.slot_radius)
     # Concatenated in the table's order; the check ties each block's width to its slice.
     assert all(blocks[b.name].shape[-1] == b.size for b in OBS_LAYOUT)
     return torch.cat([blocks[b.name] for b in OBS_LAYOUT], -1)

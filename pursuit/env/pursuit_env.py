@@ -14,7 +14,8 @@ from torchrl.envs import EnvBase
 from pursuit.env.config import EnvConfig, EnvConfigError, resolve_env_config
 from pursuit.env.game import Game
 from pursuit.env.keys import ACTION, OBS, REWARD, STATE
-from pursuit.env.layout import OBS_DIM, STATE_DIM
+from pursuit.env.layout import BLOCKS, OBS_DIM, STATE_DIM
+from pursuit.env.observation import SKIPPABLE
 from pursuit.env.reward import TERMS
 from pursuit.env.state import GameState
 from pursuit.env.tables import MapTables
@@ -49,6 +50,13 @@ class PursuitEnv(EnvBase):
             guidance ignores sightings (every pursuer heads for its frontier goal); pair it with the
             `VisibilityGate` transform, which zeroes the target blocks by the same rule. Not a
             config key, so no evaluation config can set it; `builders.make_env` sets it in training.
+        observed_blocks: the actor-observation blocks this env's readers read (a profile's, as
+            ``ObservationMask`` keeps them); the team-coupled blocks outside it (teammates, slot,
+            encirclement: a third of the observation's cost, read by no 50-D policy) stay zero.
+            None computes every channel. The observation keeps its 83-D layout either way. Only with
+            ``critic_state=False``: the state holds every channel of every pursuer.
+        critic_state: False leaves ``"state"`` (the centralised critic's 338-D input) at zero, for
+            an env no centralised critic reads. `builders.make_env` sets both from the config.
     """
 
     _batch_locked = True
@@ -63,6 +71,8 @@ class PursuitEnv(EnvBase):
         planner=None,
         sensing=None,
         training_gate: bool = False,
+        observed_blocks=None,
+        critic_state: bool = True,
     ):
         cfg = resolve_env_config(config)
         _warn_threads(device)
@@ -107,6 +117,14 @@ class PursuitEnv(EnvBase):
         )
         self.game = Game(cfg, tables, planner, sensing, self.device)
         self.game.training_gate = bool(training_gate)
+        if observed_blocks is not None:
+            unknown = [b for b in observed_blocks if b not in BLOCKS]
+            if unknown:
+                raise ValueError(f"observed_blocks: unknown block(s) {unknown}; known: {list(BLOCKS)}")
+            # The critic state holds every pursuer's whole observation, so a read state skips nothing.
+            if not critic_state:
+                self.game.unobserved = frozenset(b for b in SKIPPABLE if b not in set(observed_blocks))
+        self.game.critic_state = bool(critic_state)
         self._rng = torch.Generator(device=self.device)
         self._rng.manual_seed(int(torch.empty((), dtype=torch.int64).random_().item()))
         self._state = None

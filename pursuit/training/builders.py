@@ -45,7 +45,10 @@ def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> Transfo
     from pursuit.transforms import ObservationMask, VisibilityGate  # not needed to validate a config
 
     gated = training and bool(cfg.train.curriculum.visibility_gate)
-    base = PursuitEnv(cfg.env, num_envs=num_envs, device=device, training_gate=gated)
+    # The env computes what the actor's blocks and the critic read, nothing more (PursuitEnv).
+    base = PursuitEnv(cfg.env, num_envs=num_envs, device=device, training_gate=gated,
+                      observed_blocks=observation_blocks(cfg),
+                      critic_state=cfg.algorithm.critic == "centralised")
     transforms = []
     if gated:
         transforms.append(VisibilityGate(base.gate_tau))
