@@ -24,6 +24,7 @@ from pursuit.world.sensing_lidar import (
     NUM_RAYS,
     UNIT_RAYS,
     far_lidar_table,
+    nearest_ray,
     neighbour_words,
     ray_of_offset,
     team_pairs,
@@ -341,32 +342,13 @@ class Sensing:
         # Into i's yaw frame (the rays are yaw-rotated only, as in lidar()).
         x, y, z = rel.unbind(-1)
         body = torch.stack([c * x + s * y, c * y - s * x, z], -1)
-        sector = self._nearest_ray(body)  # [B, i, n - 1]
+        sector = nearest_ray(body, self._inv_sqrt_k, self._ray_of_offset)  # [B, i, n - 1]
         alive = torch.as_tensor(alive, device=self.device, dtype=torch.bool).expand(*lead, n).reshape(-1, n)
         seen = (alive.index_select(1, others.view(-1)).view(-1, n, n - 1) & alive.unsqueeze(-1)
                 & (dist < self.lidar_range) & sight)
         reading = dist.div_(self.lidar_range).masked_fill_(~seen, 1.0)
         out = torch.ones(*reading.shape[:-1], NUM_RAYS, dtype=pos.dtype, device=self.device)
         return out.scatter_reduce_(-1, sector, reading, reduce="amin").reshape(*lead, n, NUM_RAYS)
-
-    def _nearest_ray(self, v: torch.Tensor) -> torch.Tensor:
-        """The ray [...] nearest in angle to each direction v [..., 3] (in the rays' frame), in
-        closed form instead of 26 dot products: a ray is sign(v) on a set of k axes, and its cosine
-        with v is (sum of |v| over the set) / sqrt(k), so the best set of each size is the k largest
-        |v_i|; the best of the three sizes wins (the smaller set at a tie)."""
-        a = v.abs()
-        a0, a1, a2 = a.unbind(-1)
-        # The three |v_i| in descending order by min / max (exact; a sort of 3 cost 4x as much).
-        hi, lo = torch.maximum(a0, a1), torch.minimum(a0, a1)
-        top1, low3 = torch.maximum(hi, a2), torch.minimum(lo, a2)
-        mid = torch.maximum(lo, torch.minimum(hi, a2))
-        k = self._inv_sqrt_k
-        two = top1 + mid
-        s1, s2, s3 = top1 * k[0], two * k[1], (two + low3) * k[2]
-        threshold = torch.where((s1 >= s2) & (s1 >= s3), top1, torch.where(s2 >= s3, mid, low3))
-        axis = (a >= threshold.unsqueeze(-1)).to(torch.long) * torch.sign(v).to(torch.long)
-        code = (axis[..., 0] + 1) * 9 + (axis[..., 1] + 1) * 3 + (axis[..., 2] + 1)
-        return self._ray_of_offset.index_select(0, code.view(-1)).view_as(code)
 
     def _team_pairs(self, n: int) -> tuple[torch.Tensor, ...]:
         """(others, pair_of, first, second) of a team of n (``team_pairs``, ``torch.triu_indices``)."""

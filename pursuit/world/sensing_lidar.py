@@ -116,6 +116,26 @@ def ray_of_offset() -> torch.Tensor:
     return table
 
 
+def nearest_ray(v: torch.Tensor, inv_sqrt_k: torch.Tensor, ray_index: torch.Tensor) -> torch.Tensor:
+    """The ray [...] nearest in angle to each direction v [..., 3] (in the rays' frame), in closed
+    form instead of 26 dot products: a ray is sign(v) on a set of k axes, and its cosine with v is
+    (sum of |v| over the set) / sqrt(k), so the best set of each size is the k largest |v_i|; the
+    best of the three sizes wins (the smaller set at a tie). ``inv_sqrt_k`` is 1 / sqrt([1, 2, 3])
+    and ``ray_index`` is ``ray_of_offset()``, both on v's device."""
+    a = v.abs()
+    a0, a1, a2 = a.unbind(-1)
+    # The three |v_i| in descending order by min / max (exact; a sort of 3 cost 4x as much).
+    hi, lo = torch.maximum(a0, a1), torch.minimum(a0, a1)
+    top1, low3 = torch.maximum(hi, a2), torch.minimum(lo, a2)
+    mid = torch.maximum(lo, torch.minimum(hi, a2))
+    two = top1 + mid
+    s1, s2, s3 = top1 * inv_sqrt_k[0], two * inv_sqrt_k[1], (two + low3) * inv_sqrt_k[2]
+    threshold = torch.where((s1 >= s2) & (s1 >= s3), top1, torch.where(s2 >= s3, mid, low3))
+    axis = (a >= threshold.unsqueeze(-1)).to(torch.long) * torch.sign(v).to(torch.long)
+    code = (axis[..., 0] + 1) * 9 + (axis[..., 1] + 1) * 3 + (axis[..., 2] + 1)
+    return ray_index.index_select(0, code.view(-1)).view_as(code)
+
+
 def team_pairs(n: int) -> tuple[torch.Tensor, torch.Tensor]:
     """others[i] = the n - 1 indices other than i; pair_of[i, k] = the index, among the unordered
     pairs of ``torch.triu_indices(n, n, 1)``, of the pair {i, others[i, k]}."""
