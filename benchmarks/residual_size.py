@@ -36,8 +36,7 @@ def residual_size(path: str, setting, envs: int, steps: int, seed: int) -> tuple
     env = make_eval_env(source.config, env_cfg, setting, envs)
     env.set_seed(seed)
     policy = source.make_policy(env, env_cfg)
-    prior = make_guidance_policy(env_cfg, observation_blocks(source.config),
-                                 source.config.model.prior_yaw_gain)
+    prior = make_guidance_policy(env_cfg, observation_blocks(source.config), source.config.model)
     # A pre_tanh actor's prior flew 0.95 of the command (models.GuidancePrior.saturation).
     scale = 0.95 if source.config.model.prior_form == "pre_tanh" else 1.0
     diffs = []

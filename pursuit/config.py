@@ -91,6 +91,12 @@ class ModelConfig:
     # prior holds its heading, so its body-frame command means the same under any action delay
     # (docs/planner.md, "Delay"); checkpoints before then store 2.0.
     prior_yaw_gain: float = 0.0
+    # Brake on the pursuer's own LiDAR (baselines.guidance.braked): it closes on no return faster
+    # than a command late by prior_brake_delay steps can stop, so the approach to the shield
+    # distance is monotone under that delay (docs/planner.md, "Braking"). Since 2026-12-22; the
+    # checkpoints before it store false. prior_brake_delay: the delay suite's largest, 3 steps.
+    prior_brake: bool = True
+    prior_brake_delay: int = 3
     # The residual actor's form (models.make_actor; SPEC §10). "action": mean = command +
     # residual_scale * tanh(net), a Normal of std explore_std in action units, the env clipping
     # to [-1, 1]; "pre_tanh": the earlier form, the command's atanh added to a TanhNormal's loc

@@ -136,6 +136,13 @@ def validate(cfg) -> None:
             raise ConfigError("model.explore_std_final anneals the constant std of the action-form residual "
                               "actor: it needs model.guidance_prior=true, model.prior_form=action and "
                               "model.min_std=0 (a learned std is not annealed)")
+    if not 0 <= cfg.model.prior_brake_delay <= 20:
+        raise ConfigError(f"model.prior_brake_delay={cfg.model.prior_brake_delay} must be 0-20 steps: "
+                          f"the action delay the prior's braking stays monotone under (3, the delay "
+                          f"suite's largest)")
+    if cfg.model.guidance_prior and cfg.model.prior_brake and "lidar" not in observation_blocks(cfg):
+        raise ConfigError("model.prior_brake=true brakes on the actor's LiDAR block; add lidar to "
+                          "baseline.blocks or set model.prior_brake=false")
     if cfg.model.guidance_prior and "guidance" not in observation_blocks(cfg):
         raise ConfigError("model.guidance_prior=true needs the guidance block in the actor's observation; "
                           "add it to baseline.blocks or set model.guidance_prior=false")

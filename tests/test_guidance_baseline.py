@@ -28,7 +28,7 @@ def test_commands_are_the_hand_computed_prior(yaw_gain):
     """g = (0.6, 0, 0.8) -> 8 g = (4.8, 0, 6.4) m/s, scaled to the 3 m/s v_z bound -> (0.28125, 0, 1)
     of the bounds; g = (0, 1, 0) -> (0, 1, 0) and, at the yaw gain of the runs before 2026-12-22, a
     full-rate turn (the default holds the heading); g = 0 -> no command."""
-    policy = make_guidance_policy(ENV, PROFILES["lite"], yaw_gain=yaw_gain)
+    policy = make_guidance_policy(ENV, PROFILES["lite"], {"prior_yaw_gain": yaw_gain, "prior_brake": False})
     td = obs_td(3)
     td["agents", "observation"][..., 41:44] = torch.tensor(
         [[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
@@ -51,6 +51,7 @@ def test_the_default_prior_holds_its_heading_and_old_checkpoints_keep_their_turn
     td = obs_td(64)
     guidance = torch.nn.functional.normalize(torch.randn(64, N_AGENTS, 3), dim=-1)
     td["agents", "observation"][..., 41:44] = guidance
+    td["agents", "observation"][..., 0:26] = 1.0  # open space: the braking leaves the command
     action = policy(td)["agents", "action"]
     assert torch.equal(action[..., 3], torch.zeros(64, N_AGENTS)) and action[..., :3].abs().amax() > 0.5
     stored = OmegaConf.load(Path(__file__).parents[1] / "models/2026-12-21-gru/ours_lite_s0/config.yaml")
@@ -69,7 +70,8 @@ def test_it_is_the_greedy_action_of_an_untrained_residual_actor(yaw_gain):
     td["agents", "observation"][..., 41:44] = guidance
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         residual = actor(td.clone())["agents", "action"]
-    follower = make_guidance_policy(ENV, PROFILES["lite"], yaw_gain)(td.clone())["agents", "action"]
+    bare = {"prior_yaw_gain": yaw_gain, "prior_brake": False}
+    follower = make_guidance_policy(ENV, PROFILES["lite"], bare)(td.clone())["agents", "action"]
     torch.testing.assert_close(follower, residual, atol=0, rtol=0)
     assert follower.abs().amax() > 0.5  # the commands are not all zero
 

@@ -5,9 +5,11 @@ their loc is the guidance-following command of ``GuidancePrior`` (below) plus th
 output. This policy is that command with the network's output at zero, i.e. what an untrained
 residual actor does greedily: fly along the pursuer's own body-frame guidance direction at the
 highest speed the bounds allow, holding its heading (``model.prior_yaw_gain`` 0, since 2026-12-22;
-earlier runs turned toward it at 2 action units per radian). It reads only the OURS-LITE observation's
-guidance channel. Scoring it beside a learned run says how much learning added to the planner,
-and, under a stress suite, whether a failure belongs to the planner's feedback or to the learned
+earlier runs turned toward it at 2 action units per radian), and braking on its own LiDAR so that
+it closes on no return faster than a delayed command can stop (``model.prior_brake``, since
+2026-12-22, later). It reads only the OURS-LITE observation's guidance and LiDAR channels.
+Scoring it beside a learned run says how much learning added to the planner, and, under a stress
+suite, whether a failure belongs to the planner's feedback or to the learned
 residual (docs/evaluation.md). A project addition: the paper has no such row.
 """
 
@@ -19,6 +21,7 @@ from torch import nn
 
 from pursuit.env.keys import ACTION, OBS
 from pursuit.env.layout import masked_slice
+from pursuit.world.sensing_lidar import UNIT_RAYS
 
 # The observation profile it reads (the guidance block is in every profile; lite is OURS-LITE's).
 PROFILE = "lite"
@@ -39,29 +42,111 @@ class GuidancePrior(nn.Module):
     off the planned leg; only a constant heading makes the command mean the same at any delay
     (docs/planner.md, "Delay"). The learned residual may still turn.
 
-    It reads only the pursuer's own guidance channel, so it adds no communication. Where g is zero
-    (no path) the command is zero. ``command`` is the command; ``forward`` is the earlier
+    With ``brake_time`` set, the velocity is then braked on the pursuer's own LiDAR ranges
+    (``lidar``, the observation's slice; `braked`): the prior's answer to an action delay it cannot
+    observe (docs/planner.md, "Braking").
+
+    It reads only the pursuer's own guidance and LiDAR channels, so it adds no communication. Where
+    g is zero (no path) the command is zero. ``command`` is the command; ``forward`` is the earlier
     ``pre_tanh`` form (``model.prior_form``): the command's atanh at ``saturation`` of full scale
     added to a TanhNormal's loc, kept so that checkpoints trained with it load unchanged.
     """
 
-    def __init__(self, guidance: slice, max_speed, yaw_gain: float = 0.0, saturation: float = 0.95):
+    def __init__(self, guidance: slice, max_speed, yaw_gain: float = 0.0, saturation: float = 0.95,
+                 lidar: slice | None = None, lidar_range: float = 30.0, brake_distance: float = 2.2,
+                 brake_time: float | None = None):
         super().__init__()
         self.guidance = guidance
         self.register_buffer("bound", torch.as_tensor(max_speed, dtype=torch.float32))
         self.yaw_gain = float(yaw_gain)
         self.saturation = float(saturation)
+        if brake_time is not None and lidar is None:
+            raise ValueError("the prior's braking reads the LiDAR block; the observation has none")
+        self.lidar = lidar if brake_time is not None else None
+        self.lidar_range = float(lidar_range)
+        self.brake_distance = float(brake_distance)
+        self.brake_time = None if brake_time is None else float(brake_time)
+        # Body frame, the LiDAR's order; a constant, not in the state dict (checkpoints before the
+        # braking have no such key).
+        self.register_buffer("rays", UNIT_RAYS.to(torch.float32), persistent=False)
 
     def command(self, observation: torch.Tensor) -> torch.Tensor:
         """The guidance-following command [..., 4] in [-1, 1]."""
         g = observation[..., self.guidance]
         v = g * self.bound[0]
         scale = (self.bound / v.abs().clamp_min(1e-6)).amin(-1, keepdim=True).clamp(max=1.0)
+        v = v * scale
+        if self.lidar is not None:
+            ranges = observation[..., self.lidar] * self.lidar_range
+            # Outside any bf16 autocast of the update (train.update_dtype): the command the loss
+            # reads must be the one the collector sampled around, and braked has a matmul.
+            with torch.autocast(device_type=observation.device.type, enabled=False):
+                v = braked(v.float(), ranges.float(), self.rays, self.brake_distance, self.brake_time)
+            v = torch.minimum(torch.maximum(v, -self.bound), self.bound)
         yaw = (self.yaw_gain * torch.atan2(g[..., 1:2], g[..., 0:1])).clamp(-1.0, 1.0)
-        return torch.cat([v * scale / self.bound, yaw], -1)
+        return torch.cat([v / self.bound, yaw], -1)
 
     def forward(self, observation: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
         return loc + torch.atanh(self.command(observation) * self.saturation)
+
+
+def brake_time(dt: float, delay: int) -> float:
+    """Seconds: the braking time constant under which a gap closed at speed gap / time shrinks
+    monotonically to zero when every command acts ``delay`` steps late.
+
+    Braking on a gap g with its speed command g / T, a delay of D steps gives
+    g(t+1) = g(t) - a g(t-D) with a = dt / T, which has no oscillating solution (the gap closes
+    without crossing zero) exactly when its characteristic equation z^(D+1) - z^D + a = 0 has a
+    positive root, i.e. a <= D^D / (D+1)^(D+1) (Gyori and Ladas; 0.105 at D = 3: T = 0.95 s at
+    dt = 0.1 s). D = 0: T = dt, a step that stops exactly at the gap's end."""
+    if delay < 0:
+        raise ValueError(f"the braking delay must be >= 0 steps, got {delay}")
+    return dt * (delay + 1) ** (delay + 1) / delay ** delay if delay else dt
+
+
+def braked(v: torch.Tensor, ranges: torch.Tensor, rays: torch.Tensor, distance: float,
+           time: float) -> torch.Tensor:
+    """Velocity [..., 3] (body frame, m/s) braked on LiDAR ranges [..., R] (m) along unit rays [R, 3].
+
+    1. Along the flight: a return the straight line of v passes within ``distance`` of limits the
+       speed to (the path length until within ``distance`` of it) / ``time``; v is scaled by the
+       tightest limit, so its direction (the guidance) is kept.
+    2. Toward the nearest return (a wall beside the path, a teammate): v's component along that ray
+       is cut to (range - distance) / ``time``, so a sideways drift closes on it no faster.
+    Both read the pursuer's own LiDAR alone (which sees other pursuers: SPEC §3). Arithmetic blends
+    instead of torch.where, which is slow on the CPU."""
+    speed = v.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    cos = (v / speed) @ rays.T
+    lateral_sq = ranges * ranges * (1.0 - cos * cos).clamp_min(0.0)
+    room_sq = distance * distance - lateral_sq
+    passes = ((cos > 0) & (room_sq > 0)).to(v.dtype)
+    travel = (ranges * cos - room_sq.clamp_min(0.0).sqrt()).clamp_min(0.0)
+    limit = travel / time * passes + (1.0 - passes) * 1e9
+    v = v * (limit.amin(-1, keepdim=True) / speed).clamp(max=1.0)
+    nearest = ranges.argmin(-1)
+    ray = rays[nearest]
+    allowed = (ranges.gather(-1, nearest.unsqueeze(-1)) - distance).clamp_min(0.0) / time
+    excess = ((v * ray).sum(-1, keepdim=True) - allowed).clamp_min(0.0)
+    return v - excess * ray
+
+
+def make_prior(env_config, model_config, blocks) -> GuidancePrior:
+    """The prior of ``model_config`` (``prior_yaw_gain``, ``prior_brake``, ``prior_brake_delay``)
+    over the observation of ``blocks``, with the env's bounds, LiDAR range, shield distance and step."""
+    guidance = masked_slice(blocks, "guidance")
+    if guidance is None:
+        raise ValueError(
+            f"the guidance follower needs the guidance block; the observation has {list(blocks)}"
+        )
+    brake = bool(model_config.get("prior_brake", False))
+    delay = int(model_config.get("prior_brake_delay", 3))
+    return GuidancePrior(
+        guidance, tuple(float(x) for x in env_config.max_speed),
+        yaw_gain=float(model_config.get("prior_yaw_gain", 0.0)),
+        lidar=masked_slice(blocks, "lidar") if brake else None, lidar_range=float(env_config.lidar_range),
+        brake_distance=float(env_config.shield_distance),
+        brake_time=brake_time(float(env_config.dt), delay) if brake else None,
+    )
 
 
 class GuidanceFollower(nn.Module):
@@ -76,13 +161,12 @@ class GuidanceFollower(nn.Module):
         return self.prior.command(observation)
 
 
-def make_guidance_policy(env_config, blocks, yaw_gain: float = 0.0) -> TensorDictModule:
+def make_guidance_policy(env_config, blocks, model_config=None) -> TensorDictModule:
     """GUIDANCE as a policy module over the observation of ``blocks`` (reads ("agents",
-    "observation"), writes ("agents", "action")); ``yaw_gain`` is ``model.prior_yaw_gain``."""
-    guidance = masked_slice(blocks, "guidance")
-    if guidance is None:
-        raise ValueError(
-            f"the guidance follower needs the guidance block; the observation has {list(blocks)}"
-        )
-    prior = GuidancePrior(guidance, tuple(float(x) for x in env_config.max_speed), yaw_gain=yaw_gain)
-    return TensorDictModule(GuidanceFollower(prior), in_keys=[OBS], out_keys=[ACTION])
+    "observation"), writes ("agents", "action")). ``model_config`` gives the prior's
+    ``prior_yaw_gain``, ``prior_brake`` and ``prior_brake_delay``; None: the bare command (no turn,
+    no braking)."""
+    if model_config is None:
+        model_config = {"prior_yaw_gain": 0.0, "prior_brake": False}
+    return TensorDictModule(GuidanceFollower(make_prior(env_config, model_config, blocks)),
+                            in_keys=[OBS], out_keys=[ACTION])

@@ -51,7 +51,7 @@ def _guidance(env, env_cfg, cfg):
     from pursuit.baselines.guidance import PROFILE, make_guidance_policy
     from pursuit.env.layout import PROFILES
 
-    return make_guidance_policy(env_cfg, PROFILES[PROFILE], cfg.model.prior_yaw_gain)
+    return make_guidance_policy(env_cfg, PROFILES[PROFILE], cfg.model)
 
 
 def _random(env, env_cfg, cfg):

@@ -29,15 +29,18 @@ def _source(cfg) -> PolicySource:
         raise EvalConfigError("give checkpoint=PATH or baseline=NAME, not both")
     if cfg.checkpoint:
         return checkpoint_source(cfg.checkpoint, cfg.device)
-    yaw_gain = cfg.baseline.get("prior_yaw_gain")
-    if yaw_gain is not None and baseline != "guidance":
-        raise EvalConfigError(f"baseline.prior_yaw_gain={yaw_gain} is GUIDANCE's; "
-                              f"use it with baseline=guidance")
+    # GUIDANCE's prior, as an older row had it: baseline.prior_yaw_gain, baseline.prior_brake.
+    prior = {key: cfg.baseline.get(key) for key in ("prior_yaw_gain", "prior_brake")}
+    prior = {key: value for key, value in prior.items() if value is not None}
+    for key, value in prior.items():
+        if baseline != "guidance":
+            raise EvalConfigError(f"baseline.{key}={value} is GUIDANCE's; use it with baseline=guidance")
     if baseline:
         source = scripted_source(str(baseline))
-        if yaw_gain is not None:
-            source.config.model.prior_yaw_gain = float(yaw_gain)
-            source.meta["prior_yaw_gain"] = float(yaw_gain)
+        for key, value in prior.items():
+            value = float(value) if key == "prior_yaw_gain" else bool(value)
+            source.config.model[key] = value
+            source.meta[key] = value
         return source
     raise EvalConfigError("nothing to evaluate: give checkpoint=PATH or baseline=apf_pn")
 

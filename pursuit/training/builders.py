@@ -15,9 +15,9 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.objectives import ValueEstimators
 
 from pursuit import choices
+from pursuit.baselines.guidance import make_prior
 from pursuit.config import Config, observation_blocks
 from pursuit.env.keys import ACTION, LOG_PROB, OBS, REWARD, STATE, VALUE
-from pursuit.env.layout import masked_slice
 from pursuit.training import models
 from pursuit.training.checkpoint import (
     CheckpointError,
@@ -83,8 +83,8 @@ def make_policy(cfg, env):
     dims = env_dims(env)
     prior = None
     if cfg.model.guidance_prior:
-        guidance = masked_slice(observation_blocks(cfg), "guidance")  # present: config_checks.validate checks
-        prior = models.GuidancePrior(guidance, tuple(cfg.env.max_speed), yaw_gain=cfg.model.prior_yaw_gain)
+        # The guidance block is present: config_checks.validate checks it.
+        prior = make_prior(cfg.env, cfg.model, observation_blocks(cfg))
     return models.make_actor(cfg.model, dims["obs_dim"], dims["n_agents"], env.full_action_spec_unbatched,
                              env.device, prior=prior)
 
@@ -160,8 +160,9 @@ def config_from_yaml(text: str) -> DictConfig:
 
 MISSING_KEY = object()
 # Keys whose default changed meaning on 2026-12-21 (SPEC §3, §10): what a run before it used.
+# Keys added since (the prior's braking, 2026-12-22): their value before they existed.
 LEGACY_DEFAULTS = {"model.prior_form": "pre_tanh", "env.lidar_sees_pursuers": False, "env.centring_gain": 1.0,
-                   "env.centring_length": 0.0}
+                   "env.centring_length": 0.0, "model.prior_brake": False}
 
 
 def policy_from_checkpoint(path: str | Path, env=None, device="cpu"):
