@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 from test_train_models import N_AGENTS, OBS_DIM, action_spec, model_cfg
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pursuit.baselines.guidance import brake_time, make_guidance_policy, make_prior
+from pursuit.baselines.guidance import brake_time, make_guidance_policy, make_prior, ray_cover_cos
 from pursuit.config import ModelConfig
 from pursuit.env.config import EnvConfig
 from pursuit.env.layout import PROFILES, masked_slice
@@ -26,6 +26,7 @@ BLOCKS = PROFILES["lite"]
 LIDAR, GUIDANCE = masked_slice(BLOCKS, "lidar"), masked_slice(BLOCKS, "guidance")
 AHEAD = UNIT_RAYS.tolist().index([1.0, 0.0, 0.0])
 LEFT = UNIT_RAYS.tolist().index([0.0, 1.0, 0.0])
+BRAKE = ENV.shield_distance / ray_cover_cos()  # 2.48 m: the reading the braking stops at
 
 
 def prior(delay: int = 3, brake: bool = True):
@@ -75,51 +76,87 @@ def test_in_open_space_the_command_is_the_bare_prior():
     torch.testing.assert_close(prior().command(obs), prior(brake=False).command(obs), atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize("metres", [2.0, 2.2, 4.0, 6.0, 9.0, 20.0])
+def test_the_rays_cover_every_direction_within_the_stated_angle():
+    """Against 200,000 random directions: the nearest ray is never further than the covering
+    radius, and some direction comes within 0.1 degree of it (it is the largest such angle)."""
+    torch.manual_seed(0)
+    directions = torch.nn.functional.normalize(torch.randn(200_000, 3, dtype=torch.float64), dim=-1)
+    nearest = (directions @ UNIT_RAYS.T).amax(-1)
+    assert nearest.min() >= ray_cover_cos() - 1e-9
+    assert np.degrees(np.arccos(nearest.min().item())) > np.degrees(np.arccos(ray_cover_cos())) - 0.1
+    assert BRAKE == pytest.approx(2.2 / 0.88649, abs=1e-3)
+
+
+@pytest.mark.parametrize("metres", [2.0, 2.2, 2.6, 4.0, 6.0, 9.0, 20.0])
 def test_a_return_dead_ahead_limits_the_speed_to_the_gap_over_the_time(metres):
-    """Flying +x at 8 m/s toward a return at r m: the speed is min(8, (r - 2.2) / 0.948) m/s."""
+    """Flying +x at 8 m/s toward a return at r m: the speed is min(8, (r - 2.48) / 0.948) m/s."""
     command = prior().command(observation([1.0, 0.0, 0.0], {AHEAD: metres}))
-    speed = min(8.0, max(metres - ENV.shield_distance, 0.0) / brake_time(ENV.dt, 3))
+    speed = min(8.0, max(metres - BRAKE, 0.0) / brake_time(ENV.dt, 3))
     torch.testing.assert_close(command, torch.tensor([speed / 8.0, 0.0, 0.0, 0.0]), atol=1e-5, rtol=0)
 
 
 def test_a_drift_toward_the_nearest_return_is_cut_and_the_rest_kept():
     """Guidance (0.6, 0.8, 0): 8 m/s along it scaled to the 4 m/s v_y bound is (3, 4, 0) m/s. A wall
     5 m to the left (+y), the nearest return: the straight line passes it 3 m off, wider than the
-    shield, so the speed is not limited; the drift toward it is cut to (5 - 2.2) / 0.948 m/s."""
+    braking distance, so the speed is not limited; the drift toward it is cut to
+    (5 - 2.48) / 0.948 m/s."""
     command = prior().command(observation([0.6, 0.8, 0.0], {LEFT: 5.0}))
-    drift = (5.0 - ENV.shield_distance) / brake_time(ENV.dt, 3)
+    drift = (5.0 - BRAKE) / brake_time(ENV.dt, 3)
     torch.testing.assert_close(command, torch.tensor([3.0 / 8.0, drift / 4.0, 0.0, 0.0]), atol=1e-5, rtol=0)
 
 
-def fly_at_a_wall(delay: int, brake_delay: int, gap: float, lateral: float, steps: int = 150) -> float:
-    """A pursuer on the x axis, a wall `gap` m ahead (the ray ahead reads its distance, the others
-    its slant range where they hit it), the guidance straight through it at `lateral` of sideways
-    slope; each command acts `delay` steps late (zeros before). Returns the closest it came (m)."""
+def fly_at_a_wall(delay: int, gap: float, lateral: float, normal=(1.0, 0.0, 0.0), brake_delay: int = 3,
+                  brake_distance: float | None = None, steps: int = 150) -> float:
+    """A pursuer at the origin, a plane wall `gap` m away with unit `normal` (each ray reads its
+    distance along the ray to the plane, as the LiDAR would), the guidance straight at it along
+    the normal tilted by `lateral` sideways; each command acts `delay` steps late (zeros before).
+    Returns the closest perpendicular distance it came (m)."""
     p = prior(brake_delay)
-    direction = [1.0, lateral, 0.0]
+    if brake_distance is not None:
+        p.brake_distance = brake_distance
+    n = torch.nn.functional.normalize(torch.tensor(normal, dtype=torch.float32), dim=0)
+    side = torch.nn.functional.normalize(torch.linalg.cross(n, torch.tensor([0.0, 0.0, 1.0])), dim=0)
+    direction = (n + lateral * side).tolist()
     pending = [torch.zeros(3)] * delay
-    x, closest = 0.0, gap
+    pos, closest = torch.zeros(3), gap
     for _ in range(steps):
-        distance = gap - x
-        ranges = {ray: distance / r[0] for ray, r in enumerate(UNIT_RAYS.tolist())
-                  if r[0] > 0 and distance / r[0] < ENV.lidar_range}
+        distance = gap - float(pos @ n)
+        facing = UNIT_RAYS.float() @ n
+        ranges = {ray: distance / float(c) for ray, c in enumerate(facing)
+                  if c > 1e-6 and distance / float(c) < ENV.lidar_range}
         pending.append(p.command(observation(direction, ranges))[:3] * p.bound)
-        x += ENV.dt * float(pending.pop(0)[0])
-        closest = min(closest, gap - x)
+        pos = pos + ENV.dt * pending.pop(0)
+        closest = min(closest, gap - float(pos @ n))
     return closest
 
 
+WORST = (0.8865, 0.3672, 0.2817)  # a wall normal at the LiDAR's covering radius from every ray
+
+
 @settings(max_examples=30, deadline=None)
-@given(delay=st.integers(0, 3), gap=st.floats(3.0, 29.0), lateral=st.floats(0.0, 0.5))
-def test_under_its_delay_the_prior_never_flies_into_the_shield(delay, gap, lateral):
-    assert fly_at_a_wall(delay, 3, gap, lateral) >= ENV.shield_distance - 1e-4
+@given(delay=st.integers(0, 3), gap=st.floats(3.0, 25.0), lateral=st.floats(0.0, 0.5),
+       yaw=st.floats(0.0, 2 * np.pi), vertical=st.booleans())
+def test_under_its_delay_the_prior_never_flies_into_a_wall_of_the_map(delay, gap, lateral, yaw, vertical):
+    """The map's walls are voxel faces: in the body frame of an upright pursuer their normals are
+    vertical (a ray) or horizontal at any yaw (within 22.5 degrees of a ray)."""
+    normal = (0.0, 0.0, 1.0) if vertical else (float(np.cos(yaw)), float(np.sin(yaw)), 0.0)
+    assert fly_at_a_wall(delay, gap, lateral, normal) >= ENV.shield_distance - 1e-4
 
 
-def test_braking_sized_for_no_delay_flies_into_the_shield_at_three_steps():
-    """The same flight with the time constant of a zero delay (one step): at a three-step delay it
-    overshoots past the shield distance, so the test above can fail."""
-    assert fly_at_a_wall(3, 0, 20.0, 0.0) < ENV.shield_distance - 0.5
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_a_wall_at_the_rays_covering_radius_stays_out_of_the_shield(delay):
+    """The worst direction between rays (27.6 degrees from the nearest three) up to two steps of
+    delay; at three the flight at it overshoots to 1.92 m (docs/planner.md, "Braking")."""
+    assert min(fly_at_a_wall(delay, gap, lateral, WORST) for gap in (3.0, 8.0, 20.0)
+               for lateral in (0.0, 0.5)) >= ENV.shield_distance - 1e-4
+
+
+def test_braking_sized_for_no_delay_or_on_the_bare_shield_flies_into_it():
+    """The test above can fail: with the time constant of a zero delay (one step) the three-step
+    flight overshoots past the shield distance, and braking on readings to 2.2 m lets a wall
+    between rays come to 2.2 x 0.8865 m."""
+    assert fly_at_a_wall(3, 20.0, 0.0, brake_delay=0) < ENV.shield_distance - 0.5
+    assert fly_at_a_wall(0, 20.0, 0.0, WORST, brake_distance=ENV.shield_distance) < ENV.shield_distance - 0.2
 
 
 def test_an_untrained_residual_actor_is_guidance_with_its_braking():

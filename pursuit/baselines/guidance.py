@@ -90,6 +90,19 @@ class GuidancePrior(nn.Module):
         return loc + torch.atanh(self.command(observation) * self.saturation)
 
 
+def ray_cover_cos() -> float:
+    """cos of the LiDAR's covering radius: the largest angle between any direction and its nearest
+    of the 26 rays, reached where a face ray, an edge ray and a corner ray of one octant are equally
+    far (27.6 degrees, cos 0.8865). A wall whose normal lies there reads h / 0.8865 on its nearest
+    ray at perpendicular distance h, so braking on the readings to shield / 0.8865 keeps every wall
+    at least the shield distance away."""
+    face = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    edge = torch.tensor([1.0, 1.0, 0.0], dtype=torch.float64) / 2**0.5
+    corner = torch.tensor([1.0, 1.0, 1.0], dtype=torch.float64) / 3**0.5
+    normal = torch.linalg.cross(face - edge, face - corner)
+    return float(abs(normal @ face) / normal.norm())
+
+
 def brake_time(dt: float, delay: int) -> float:
     """Seconds: the braking time constant under which a gap closed at speed gap / time shrinks
     monotonically to zero when every command acts ``delay`` steps late.
@@ -132,7 +145,8 @@ def braked(v: torch.Tensor, ranges: torch.Tensor, rays: torch.Tensor, distance: 
 
 def make_prior(env_config, model_config, blocks) -> GuidancePrior:
     """The prior of ``model_config`` (``prior_yaw_gain``, ``prior_brake``, ``prior_brake_delay``)
-    over the observation of ``blocks``, with the env's bounds, LiDAR range, shield distance and step."""
+    over the observation of ``blocks``, with the env's bounds, LiDAR range and step; it brakes on
+    readings to the shield distance over `ray_cover_cos` (2.48 m at the default 2.2 m)."""
     guidance = masked_slice(blocks, "guidance")
     if guidance is None:
         raise ValueError(
@@ -144,7 +158,7 @@ def make_prior(env_config, model_config, blocks) -> GuidancePrior:
         guidance, tuple(float(x) for x in env_config.max_speed),
         yaw_gain=float(model_config.get("prior_yaw_gain", 0.0)),
         lidar=masked_slice(blocks, "lidar") if brake else None, lidar_range=float(env_config.lidar_range),
-        brake_distance=float(env_config.shield_distance),
+        brake_distance=float(env_config.shield_distance) / ray_cover_cos(),
         brake_time=brake_time(float(env_config.dt), delay) if brake else None,
     )
 
