@@ -126,20 +126,19 @@ def braked(v: torch.Tensor, ranges: torch.Tensor, rays: torch.Tensor, distance: 
        tightest limit, so its direction (the guidance) is kept.
     2. Toward the nearest return (a wall beside the path, a teammate): v's component along that ray
        is cut to (range - distance) / ``time``, so a sideways drift closes on it no faster.
-    Both read the pursuer's own LiDAR alone (which sees other pursuers: SPEC §3). Arithmetic blends
-    instead of torch.where, which is slow on the CPU."""
+    Both read the pursuer's own LiDAR alone (which sees other pursuers: SPEC §3)."""
     speed = v.norm(dim=-1, keepdim=True).clamp_min(1e-6)
     cos = (v / speed) @ rays.T
-    lateral_sq = ranges * ranges * (1.0 - cos * cos).clamp_min(0.0)
-    room_sq = distance * distance - lateral_sq
-    passes = ((cos > 0) & (room_sq > 0)).to(v.dtype)
-    travel = (ranges * cos - room_sq.clamp_min(0.0).sqrt()).clamp_min(0.0)
-    limit = travel / time * passes + (1.0 - passes) * 1e9
-    v = v * (limit.amin(-1, keepdim=True) / speed).clamp(max=1.0)
-    nearest = ranges.argmin(-1)
-    ray = rays[nearest]
-    allowed = (ranges.gather(-1, nearest.unsqueeze(-1)) - distance).clamp_min(0.0) / time
-    excess = ((v * ray).sum(-1, keepdim=True) - allowed).clamp_min(0.0)
+    # In place where it can be: the call runs on every pursuer-observation of a rollout.
+    room_sq = (1.0 - cos * cos).clamp_min_(0.0).mul_(ranges * ranges).neg_().add_(distance * distance)
+    passes = (cos > 0).logical_and_(room_sq > 0)
+    travel = (ranges * cos).sub_(room_sq.clamp_min_(0.0).sqrt_()).clamp_min_(0.0)
+    limit = travel.div_(time).masked_fill_(passes.logical_not_(), 1e9)
+    v = v * (limit.amin(-1, keepdim=True) / speed).clamp_(max=1.0)
+    nearest_range, nearest = ranges.min(-1, keepdim=True)
+    ray = rays[nearest.squeeze(-1)]
+    allowed = (nearest_range - distance).clamp_min_(0.0).div_(time)
+    excess = ((v * ray).sum(-1, keepdim=True) - allowed).clamp_min_(0.0)
     return v - excess * ray
 
 
