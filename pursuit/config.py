@@ -97,6 +97,9 @@ class ModelConfig:
     # checkpoints before it store false. prior_brake_delay: the delay suite's largest, 3 steps.
     prior_brake: bool = True
     prior_brake_delay: int = 3
+    # The action form with a braking prior: brake command + residual (true) instead of adding the
+    # residual to the braked command (false), so the residual cannot undo the braking.
+    brake_residual: bool = False
     # The residual actor's form (models.make_actor; SPEC §10). "action": mean = command +
     # residual_scale * tanh(net), a Normal of std explore_std in action units, the env clipping
     # to [-1, 1]; "pre_tanh": the earlier form, the command's atanh added to a TanhNormal's loc

@@ -140,6 +140,11 @@ def validate(cfg) -> None:
         raise ConfigError(f"model.prior_brake_delay={cfg.model.prior_brake_delay} must be 0-20 steps: "
                           f"the action delay the prior's braking stays monotone under (3, the delay "
                           f"suite's largest)")
+    if cfg.model.brake_residual and not (cfg.model.guidance_prior and cfg.model.prior_form == "action"
+                                         and cfg.model.prior_brake):
+        raise ConfigError("model.brake_residual=true brakes the action-form residual actor's command + "
+                          "residual: it needs model.guidance_prior=true, model.prior_form=action and "
+                          "model.prior_brake=true")
     if cfg.model.guidance_prior and cfg.model.prior_brake and "lidar" not in observation_blocks(cfg):
         raise ConfigError("model.prior_brake=true brakes on the actor's LiDAR block; add lidar to "
                           "baseline.blocks or set model.prior_brake=false")

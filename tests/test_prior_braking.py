@@ -209,3 +209,19 @@ def test_a_braking_prior_without_lidar_or_with_an_impossible_delay_is_refused():
     validate(make("baseline=ours_lite", "model.guidance_prior=true", no_lidar, "model.prior_brake=false"))
     with pytest.raises(ConfigError, match="prior_brake_delay=-1"):
         validate(make("baseline=ours_lite", "model.prior_brake_delay=-1"))
+
+
+def test_a_braked_residual_cannot_fly_into_what_the_prior_brakes_for():
+    """model.brake_residual: a residual that pushes full speed at a wall 4 m ahead is braked with
+    the command (the mean's speed is the braking limit); added after the braking it is not. At a
+    zero residual both are GUIDANCE."""
+    from pursuit.training.models import ResidualCommand
+
+    obs = observation([1.0, 0.0, 0.0], {AHEAD: 4.0}).expand(2, OBS_DIM)
+    limit = (4.0 - BRAKE) / brake_time(ENV.dt, 3) / 8.0
+    push = torch.tensor([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]).atanh().clamp(max=10.0)
+    braked_loc, _ = ResidualCommand(prior(), 1.0, 0.02, brake_residual=True)(obs, push)
+    added_loc, _ = ResidualCommand(prior(), 1.0, 0.02)(obs, push)
+    torch.testing.assert_close(braked_loc[:, 0], torch.tensor([limit, limit]), atol=1e-5, rtol=0)
+    torch.testing.assert_close(added_loc[0], braked_loc[0], atol=0, rtol=0)
+    assert added_loc[1, 0] > limit + 0.9

@@ -71,20 +71,30 @@ class GuidancePrior(nn.Module):
         self.register_buffer("rays", UNIT_RAYS.to(torch.float32), persistent=False)
 
     def command(self, observation: torch.Tensor) -> torch.Tensor:
-        """The guidance-following command [..., 4] in [-1, 1]."""
+        """The guidance-following command [..., 4] in [-1, 1], braked when the prior brakes."""
+        return self.brake(observation, self.bare_command(observation))
+
+    def bare_command(self, observation: torch.Tensor) -> torch.Tensor:
+        """The command before any braking [..., 4] in [-1, 1]."""
         g = observation[..., self.guidance]
         v = g * self.bound[0]
         scale = (self.bound / v.abs().clamp_min(1e-6)).amin(-1, keepdim=True).clamp(max=1.0)
-        v = v * scale
-        if self.lidar is not None:
-            ranges = observation[..., self.lidar] * self.lidar_range
-            # Outside any bf16 autocast of the update (train.update_dtype): the command the loss
-            # reads must be the one the collector sampled around, and braked has a matmul.
-            with torch.autocast(device_type=observation.device.type, enabled=False):
-                v = braked(v.float(), ranges.float(), self.rays, self.brake_distance, self.brake_time)
-            v = torch.minimum(torch.maximum(v, -self.bound), self.bound)
         yaw = (self.yaw_gain * torch.atan2(g[..., 1:2], g[..., 0:1])).clamp(-1.0, 1.0)
-        return torch.cat([v / self.bound, yaw], -1)
+        return torch.cat([v * scale / self.bound, yaw], -1)
+
+    def brake(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``action`` [..., 4] with its velocity braked on the observation's LiDAR and clipped to the
+        bounds (`braked`); unchanged when the prior does not brake. The yaw rate is kept."""
+        if self.lidar is None:
+            return action
+        ranges = observation[..., self.lidar] * self.lidar_range
+        # Outside any bf16 autocast of the update (train.update_dtype): the command the loss
+        # reads must be the one the collector sampled around, and braked has a matmul.
+        with torch.autocast(device_type=observation.device.type, enabled=False):
+            v = braked(action[..., :3].float() * self.bound, ranges.float(), self.rays,
+                       self.brake_distance, self.brake_time)
+        v = torch.minimum(torch.maximum(v, -self.bound), self.bound)
+        return torch.cat([v / self.bound, action[..., 3:]], -1)
 
     def forward(self, observation: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
         return loc + torch.atanh(self.command(observation) * self.saturation)

@@ -87,9 +87,10 @@ class ResidualCommand(nn.Module):
     gradient stops at the floor), as PPO's usual Gaussian head does without the floor."""
 
     def __init__(self, prior: GuidancePrior, residual_scale: float, explore_std: float,
-                 min_std: float = 0.0, action_dim: int = 4):
+                 min_std: float = 0.0, action_dim: int = 4, brake_residual: bool = False):
         super().__init__()
         self.prior = prior
+        self.brake_residual = bool(brake_residual)
         self.residual_scale = float(residual_scale)
         self.min_std = float(min_std)
         if self.min_std > 0:
@@ -104,7 +105,14 @@ class ResidualCommand(nn.Module):
         self.std.fill_(float(std))
 
     def forward(self, observation: torch.Tensor, net: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        loc = self.prior.command(observation) + self.residual_scale * torch.tanh(net)
+        residual = self.residual_scale * torch.tanh(net)
+        if self.brake_residual:
+            # model.brake_residual: the prior's braking acts on command + residual, so the residual
+            # cannot fly into what the braking keeps the prior out of; at a zero residual it is
+            # the braked command, GUIDANCE, as before.
+            loc = self.prior.brake(observation, self.prior.bare_command(observation) + residual)
+        else:
+            loc = self.prior.command(observation) + residual
         if self.min_std > 0:
             return loc, self.log_std.exp().clamp_min(self.min_std).expand_as(loc)
         return loc, self.std.expand_as(loc)
@@ -185,7 +193,7 @@ def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu"
         head = TensorDictModule(mlp, in_keys=[head_key], out_keys=[RESIDUAL])
         tail = TensorDictModule(
             ResidualCommand(prior, model_cfg.residual_scale, model_cfg.explore_std, model_cfg.min_std,
-                            action_dim).to(device),
+                            action_dim, brake_residual=model_cfg.get("brake_residual", False)).to(device),
             in_keys=[OBS, RESIDUAL], out_keys=[LOC, SCALE],
         )
     else:
