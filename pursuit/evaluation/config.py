@@ -85,7 +85,7 @@ class EvalBaselineConfig:
     profile: str | None = None
     blocks: list[str] | None = None
     # guidance only: the prior's yaw gain (model.prior_yaw_gain); None keeps the config's, 0 (the
-    # held heading); 2 is GUIDANCE as it was until 2026-12-21 (docs/evaluation.md).
+    # held heading); 2, with prior_brake false, is GUIDANCE as it was until 2026-12-21 (docs/evaluation.md).
     prior_yaw_gain: float | None = None
     # guidance only: the prior's braking (model.prior_brake); None keeps the config's (on), false is
     # GUIDANCE as it was until 2026-12-22 (docs/planner.md, "Braking").
