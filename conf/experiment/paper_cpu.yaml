@@ -28,6 +28,9 @@ model:
   prior_form: action
   residual_scale: 1.0
   explore_std: 0.02  # the greedy score fell with the std at Stage 5 (docs/training.md)
+  # The prior brakes (model.prior_brake, the default since 2026-12-22); the residual acts inside
+  # its braking, so it cannot undo it (docs/training.md, notes/2026-12-22-braking.md).
+  brake_residual: true
 algorithm:
   entropy_coeff: 0.0
   target_kl: 0.03
