@@ -27,7 +27,10 @@ def env():
 
 def trials(sweep_dir: Path, state: str = "COMPLETE") -> list:
     db = sweep_dir / "study.db"
-    if not db.is_file():
+    # Not before the sweep has made its tables and started a trial: opening a new file here would
+    # race the sweep's own schema creation (the sweeper survives that, see the test below; the
+    # poll should not be what is tested).
+    if not db.is_file() or not any(sweep_dir.glob("trial_*")):
         return []
     try:
         study = optuna.load_study(study_name="ppo_stages1_3", storage=f"sqlite:///{db}")
@@ -56,6 +59,33 @@ def test_a_killed_sweep_resumes_with_the_same_command(tmp_path):
     assert (sweep_dir / "optimization_results.yaml").is_file()
     # each trial's run dir says which number it returned
     assert sorted(p.parent.name for p in sweep_dir.glob("trial_*/objective.json"))[:1] == ["trial_0"]
+
+
+def test_the_storage_is_opened_even_when_another_process_wins_its_creation(tmp_path, monkeypatch):
+    """Two processes opening one new SQLite study file both run the schema migration; the slower
+    one's version row collides (sqlite3.IntegrityError, the failure a sweep met beside a reader)
+    and Optuna does not retry it. The sweeper's `open_storage` does."""
+    from sqlalchemy.exc import IntegrityError
+
+    from hydra_plugins.pursuit_sweeper import resumable_optuna
+
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    real, calls = optuna.storages.RDBStorage, []
+
+    def loses_the_first_race(*args, **kwargs):
+        calls.append(args)
+        storage = real(*args, **kwargs)  # the other process's tables, made
+        if len(calls) == 1:
+            raise IntegrityError("INSERT INTO alembic_version", {}, Exception("UNIQUE constraint failed"))
+        return storage
+
+    monkeypatch.setattr(optuna.storages, "RDBStorage", loses_the_first_race)
+    storage = resumable_optuna.open_storage(url)
+    assert len(calls) == 2 and type(storage) is real and storage.get_all_study_summaries() == []
+    monkeypatch.setattr(optuna.storages, "RDBStorage", lambda *a, **k: (_ for _ in ()).throw(
+        IntegrityError("x", {}, Exception("always"))))
+    with pytest.raises(IntegrityError):  # not forever
+        resumable_optuna.open_storage(url, attempts=3)
 
 
 def test_a_failing_trial_is_recorded_and_the_sweep_goes_on_then_the_report_reads_it(tmp_path):

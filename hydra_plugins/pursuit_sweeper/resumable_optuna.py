@@ -18,6 +18,7 @@ plugin's, unchanged: this class wraps it rather than copying its loop.
 # sys.modules first, and a dataclass with string annotations looks its module up there.
 import logging
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +41,25 @@ class ResumableOptunaSweeperConf(OptunaSweeperConf):
 
 ConfigStore.instance().store(group="hydra/sweeper", name="pursuit_optuna", node=ResumableOptunaSweeperConf,
                              provider="pursuit")
+
+
+def open_storage(url: str, attempts: int = 20):
+    """The study's storage, its tables made once even when another process opens the same new file.
+
+    Two processes opening a fresh SQLite file (a sweep starting while `pursuit-sweep` or a script
+    reads its folder) both run Optuna's schema migration, and the slower one fails on the version
+    row the other just wrote (sqlite3.IntegrityError). Optuna does not retry that; the second try
+    finds the tables made and only reads them."""
+    from sqlalchemy.exc import IntegrityError, OperationalError
+
+    for attempt in range(attempts):
+        try:
+            return optuna.storages.RDBStorage(url)
+        except (IntegrityError, OperationalError):
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.1 * (attempt + 1))
+    raise AssertionError("unreachable")
 
 
 class ResumableOptunaSweeper(OptunaSweeper):
@@ -74,7 +94,7 @@ class ResumableOptunaSweeper(OptunaSweeper):
             Path(str(impl.storage)[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
         if impl.storage and impl.study_name:
             try:
-                study = optuna.load_study(study_name=impl.study_name, storage=impl.storage)
+                study = optuna.load_study(study_name=impl.study_name, storage=open_storage(impl.storage))
             except KeyError:  # no such study yet: a first start
                 study = None
             if study is not None:
