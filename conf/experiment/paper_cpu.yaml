@@ -34,3 +34,6 @@ model:
 algorithm:
   entropy_coeff: 0.0
   target_kl: 0.03
+  # The horizon 1 / (1 - gamma) is GUIDANCE's median chase, first sighting to capture (725 steps):
+  # a crash then forfeits the capture it was chasing (docs/training.md, notes/2026-12-22-three-seeds.md).
+  gamma: 0.9986
