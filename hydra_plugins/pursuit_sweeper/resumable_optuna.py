@@ -52,14 +52,12 @@ def open_storage(url: str, attempts: int = 20):
     finds the tables made and only reads them."""
     from sqlalchemy.exc import IntegrityError, OperationalError
 
-    for attempt in range(attempts):
+    for attempt in range(attempts - 1):
         try:
             return optuna.storages.RDBStorage(url)
         except (IntegrityError, OperationalError):
-            if attempt == attempts - 1:
-                raise
             time.sleep(0.1 * (attempt + 1))
-    raise AssertionError("unreachable")
+    return optuna.storages.RDBStorage(url)  # the last try raises what it meets
 
 
 class ResumableOptunaSweeper(OptunaSweeper):
