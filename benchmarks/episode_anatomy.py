@@ -42,7 +42,7 @@ def anatomy(spec: str, setting, episodes: int, seed: int, seed_offset: int = 10_
     count = {k: torch.zeros(n) for k in ("seen", "lost", "near")}
     nearest = torch.full((n,), float("inf"))
     explored = torch.zeros(n)
-    outcome = {}
+    outcome = {k: torch.zeros(n, dtype=torch.bool) for k in ("success", "collision", "timeout")}
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.reset()
         for t in range(int(env_cfg.max_steps)):
@@ -57,9 +57,8 @@ def anatomy(spec: str, setting, episodes: int, seed: int, seed_offset: int = 10_
             count["near"] += (running & (d < NEAR)).float()
             explored = torch.where(running, s.explored_ratio, explored)
             ended = td["next", "done"].reshape(n) & running
-            for k in ("success", "collision", "timeout"):
-                outcome[k] = torch.where(ended, td["next", "info", k].reshape(n).bool(),
-                                         outcome.get(k, torch.zeros(n, dtype=torch.bool)))
+            for k, flag in outcome.items():
+                outcome[k] = torch.where(ended, td["next", "info", k].reshape(n).bool(), flag)
             steps = torch.where(ended, t + 1, steps)
             done |= ended
             if bool(done.all()):
