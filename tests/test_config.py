@@ -185,7 +185,7 @@ def test_paper_cpu_preset_composes_for_every_learned_baseline_with_one_reward():
     assert models["ours_lite"]["prior_form"] == "action" and trains["ours_lite"]["total_frames"] == 8_000_000
     assert models["ours_lite"]["prior_brake"] and models["ours_lite"]["brake_residual"]
     assert trains["ours_lite"]["curriculum"]["final_stage"] == 5
-    assert {float(c.algorithm.gamma) for c in cfgs.values()} == {0.9986}  # one discount, IPPO and MAPPO
+    assert {float(c.algorithm.gamma) for c in cfgs.values()} == {0.99}  # one discount, IPPO and MAPPO
     assert {c.baseline.name for c in cfgs.values()} == set(LEARNED)
     assert cfgs["euclidean"].env.guidance == "euclidean" and cfgs["local_no_gate"].env.credit == "no_gate"
     assert all(c.env.collision == "shield" for c in cfgs.values())

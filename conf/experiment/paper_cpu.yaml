@@ -34,6 +34,7 @@ model:
 algorithm:
   entropy_coeff: 0.0
   target_kl: 0.03
-  # The horizon 1 / (1 - gamma) is GUIDANCE's median chase, first sighting to capture (725 steps):
-  # a crash then forfeits the capture it was chasing (docs/training.md, notes/2026-12-22-three-seeds.md).
-  gamma: 0.9986
+  # torchrl's recipe value. 0.9986 (GUIDANCE's median chase as the horizon) was in the preset for
+  # an afternoon and left it on the development seeds over four run pairs, mean -0.014 (docs/training.md,
+  # notes/2026-12-22-three-seeds.md); said here so that no one reads the default as unexamined.
+  gamma: 0.99
