@@ -64,28 +64,37 @@ def test_a_killed_sweep_resumes_with_the_same_command(tmp_path):
 def test_the_storage_is_opened_even_when_another_process_wins_its_creation(tmp_path, monkeypatch):
     """Two processes opening one new SQLite study file both run the schema migration; the slower
     one's version row collides (sqlite3.IntegrityError, the failure a sweep met beside a reader)
-    and Optuna does not retry it. The sweeper's `open_storage` does."""
+    and Optuna does not retry it. `open_storage`, which the sweeper and the reader use, does."""
     from sqlalchemy.exc import IntegrityError
 
     from hydra_plugins.pursuit_sweeper import resumable_optuna
+    from pursuit.reporting.sweep import load_trials
 
     url = f"sqlite:///{tmp_path / 'study.db'}"
     real, calls = optuna.storages.RDBStorage, []
 
-    def loses_the_first_race(*args, **kwargs):
-        calls.append(args)
-        storage = real(*args, **kwargs)  # the other process's tables, made
-        if len(calls) == 1:
-            raise IntegrityError("INSERT INTO alembic_version", {}, Exception("UNIQUE constraint failed"))
-        return storage
+    class LosesTheFirstRace(real):  # a subclass, so that Optuna's own isinstance checks still pass
+        def __init__(self, *args, **kwargs):
+            calls.append(args)
+            super().__init__(*args, **kwargs)  # the other process's tables, made
+            if len(calls) == 1:
+                raise IntegrityError("INSERT INTO alembic_version", {}, Exception("UNIQUE constraint failed"))
 
-    monkeypatch.setattr(optuna.storages, "RDBStorage", loses_the_first_race)
+    monkeypatch.setattr(optuna.storages, "RDBStorage", LosesTheFirstRace)
     storage = resumable_optuna.open_storage(url)
-    assert len(calls) == 2 and type(storage) is real and storage.get_all_study_summaries() == []
+    assert len(calls) == 2 and isinstance(storage, real) and storage.get_all_study_summaries() == []
     monkeypatch.setattr(optuna.storages, "RDBStorage", lambda *a, **k: (_ for _ in ()).throw(
         IntegrityError("x", {}, Exception("always"))))
     with pytest.raises(IntegrityError):  # not forever
         resumable_optuna.open_storage(url, attempts=3)
+    # the reader (pursuit-sweep) on a study file whose first open loses the race: it opens the
+    # storage once, through the same retries, and reads the study
+    monkeypatch.setattr(optuna.storages, "RDBStorage", real)
+    optuna.create_study(study_name="race", storage=url, direction="maximize").enqueue_trial({"x": 1.0})
+    monkeypatch.setattr(optuna.storages, "RDBStorage", LosesTheFirstRace)
+    calls.clear()
+    name, trials = load_trials(tmp_path)
+    assert (name, [t["state"] for t in trials]) == ("race", ["WAITING"]) and len(calls) == 2
 
 
 def test_a_failing_trial_is_recorded_and_the_sweep_goes_on_then_the_report_reads_it(tmp_path):

@@ -18,7 +18,6 @@ plugin's, unchanged: this class wraps it rather than copying its loop.
 # sys.modules first, and a dataclass with string annotations looks its module up there.
 import logging
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +26,8 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.utils import JobStatus
 from hydra_plugins.hydra_optuna_sweeper.config import OptunaSweeperConf
 from hydra_plugins.hydra_optuna_sweeper.optuna_sweeper import OptunaSweeper
+
+from pursuit.study_storage import open_storage  # retries a creation race (two processes, one new file)
 
 log = logging.getLogger(__name__)
 
@@ -41,23 +42,6 @@ class ResumableOptunaSweeperConf(OptunaSweeperConf):
 
 ConfigStore.instance().store(group="hydra/sweeper", name="pursuit_optuna", node=ResumableOptunaSweeperConf,
                              provider="pursuit")
-
-
-def open_storage(url: str, attempts: int = 20):
-    """The study's storage, its tables made once even when another process opens the same new file.
-
-    Two processes opening a fresh SQLite file (a sweep starting while `pursuit-sweep` or a script
-    reads its folder) both run Optuna's schema migration, and the slower one fails on the version
-    row the other just wrote (sqlite3.IntegrityError). Optuna does not retry that; the second try
-    finds the tables made and only reads them."""
-    from sqlalchemy.exc import IntegrityError, OperationalError
-
-    for attempt in range(attempts - 1):
-        try:
-            return optuna.storages.RDBStorage(url)
-        except (IntegrityError, OperationalError):
-            time.sleep(0.1 * (attempt + 1))
-    return optuna.storages.RDBStorage(url)  # the last try raises what it meets
 
 
 class ResumableOptunaSweeper(OptunaSweeper):

@@ -26,6 +26,7 @@ class SweepReportError(PursuitError):
 def load_trials(sweep_dir: str | Path) -> tuple[str, list[dict]]:
     """(study name, trials as dicts: number, state, value, params) of the study in ``sweep_dir``."""
     from pursuit.extras import require_extra
+    from pursuit.study_storage import open_storage
 
     optuna = require_extra("optuna", "sweep", "pursuit-sweep")
     db = Path(sweep_dir) / "study.db"
@@ -33,8 +34,8 @@ def load_trials(sweep_dir: str | Path) -> tuple[str, list[dict]]:
         raise SweepReportError(f"{sweep_dir} holds no study.db; pass the hydra.sweep.dir of a "
                                f"pursuit_optuna sweep")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = f"sqlite:///{db.resolve()}"
-    try:
+    try:  # opened once, with the sweeper's retries: a sweep may be creating the file right now
+        storage = open_storage(f"sqlite:///{db.resolve()}")
         names = [s.study_name for s in optuna.study.get_all_study_summaries(storage)]
     except Exception as err:  # noqa: BLE001 - a damaged or foreign database: one line
         raise SweepReportError(f"{db} is not a readable Optuna study ({type(err).__name__})") from None
