@@ -18,11 +18,10 @@ import argparse
 
 import torch
 from hydra import compose, initialize_config_dir
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pursuit.config import CONF_DIR
 from pursuit.evaluation.config import register_configs, suite_settings
-from pursuit.evaluation.evaluate import make_eval_env, setting_env_config
+from pursuit.evaluation.evaluate import make_eval_env, run_episodes, setting_env_config
 from pursuit.evaluation.policies import policy_source
 
 NEAR = 20.0  # m: "close" for the share column, 2.5 capture radii of Stage 5
@@ -34,39 +33,28 @@ def anatomy(spec: str, setting, episodes: int, seed: int, seed_offset: int = 10_
     env = make_eval_env(source.config, env_cfg, setting, episodes)
     env.set_seed(seed_offset + seed)  # pursuit-eval's reseed of the env (no transform draws here)
     policy = source.make_policy(env, env_cfg)
-    game = env.base_env
     n = episodes
-    done = torch.zeros(n, dtype=torch.bool)
     first = torch.full((n,), -1)
-    steps = torch.zeros(n, dtype=torch.long)
     count = {k: torch.zeros(n) for k in ("seen", "lost", "near")}
     nearest = torch.full((n,), float("inf"))
     explored = torch.zeros(n)
-    outcome = {k: torch.zeros(n, dtype=torch.bool) for k in ("success", "collision", "timeout")}
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        td = env.reset()
-        for t in range(int(env_cfg.max_steps)):
-            td = env.step(policy(td))
-            s, running = game.state, ~done
-            seen = s.visible.any(-1)
-            first = torch.where(running & seen & (first < 0), t, first)
-            count["seen"] += (running & seen).float()
-            count["lost"] += (running & ~seen & (first >= 0)).float()
-            d = s.dist.masked_fill(~s.alive, float("inf")).amin(-1)
-            nearest = torch.where(running, torch.minimum(nearest, d), nearest)
-            count["near"] += (running & (d < NEAR)).float()
-            explored = torch.where(running, s.explored_ratio, explored)
-            ended = td["next", "done"].reshape(n) & running
-            for k, flag in outcome.items():
-                outcome[k] = torch.where(ended, td["next", "info", k].reshape(n).bool(), flag)
-            steps = torch.where(ended, t + 1, steps)
-            done |= ended
-            if bool(done.all()):
-                break
-            td = env.step_mdp(td)
+
+    def record(t, env, rows, running, ended):  # run_episodes' per-step hook; lockstep, so rows = all
+        s = env.base_env.state
+        seen = s.visible.any(-1)
+        first[rows] = torch.where(running & seen & (first[rows] < 0), t, first[rows])
+        count["seen"][rows] += (running & seen).float()
+        count["lost"][rows] += (running & ~seen & (first[rows] >= 0)).float()
+        d = s.dist.masked_fill(~s.alive, float("inf")).amin(-1)
+        nearest[rows] = torch.where(running, torch.minimum(nearest[rows], d), nearest[rows])
+        count["near"][rows] += (running & (d < NEAR)).float()
+        explored[rows] = torch.where(running, s.explored_ratio, explored[rows])
+
+    out = run_episodes(env, policy, int(env_cfg.max_steps), on_step=record)
     env.close()
-    return {**outcome, "first": first, "steps": steps, "nearest": nearest, "explored": explored,
-            **{k: v / steps.clamp(min=1) for k, v in count.items()}}
+    steps = out["steps"]
+    return {**{k: out[k] for k in ("success", "collision", "timeout")}, "first": first, "steps": steps,
+            "nearest": nearest, "explored": explored, **{k: v / steps.clamp(min=1) for k, v in count.items()}}
 
 
 def rows(method: str, a: dict[str, torch.Tensor]) -> list[str]:

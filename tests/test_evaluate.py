@@ -330,12 +330,24 @@ def test_compaction_continues_the_running_episodes_exactly(policy, tmp_path):
 
     source = _untrained_gru_source(tmp_path) if policy == "gru" else None
     factory, actor, built = _tiny_eval_env_factory(source, action_delay=2, evader_policy="geodesic")
-    outcomes = []
+    outcomes, recorded = [], []
     for rebuild in (None, factory):
         env = factory(40)
         _reseed(env, 3)
-        outcomes.append(run_episodes(env, actor, 160, check_every=4, rebuild=rebuild, min_envs=1))
+        played, nearest = torch.zeros(40, dtype=torch.long), torch.zeros(40, dtype=torch.float64)
+
+        def record(t, env, rows, running, ended, played=played, nearest=nearest):
+            # the per-step hook sees the env now playing and each of its sub-envs' outcome slot
+            played[rows] += running.long()
+            nearest[rows] += torch.where(running, env.base_env.state.dist.amin(-1).double(), 0.0)
+
+        outcomes.append(run_episodes(env, actor, 160, check_every=4, rebuild=rebuild, min_envs=1,
+                                     on_step=record))
+        recorded.append((played, nearest))
     full, compacted = outcomes
+    for played, _ in recorded:  # the hook followed every episode to its end, in its own slot
+        assert torch.equal(played, full["steps"])
+    torch.testing.assert_close(recorded[0][1], recorded[1][1], atol=1e-3, rtol=0)
     for key in full:
         if key == "return":
             # The same episodes, but a float32 product's rounding may depend on the batch's size

@@ -73,8 +73,15 @@ def _reseed(env: EnvBase, seed: int) -> None:
 def run_episodes(
     env: EnvBase, policy, max_steps: int, *, deterministic: bool = True, check_every: int = 16,
     rebuild: Callable[[int], EnvBase] | None = None, compact_at: float = 0.5, min_envs: int = 16,
+    on_step: Callable[[int, EnvBase, torch.Tensor, torch.Tensor, torch.Tensor], None] | None = None,
 ) -> dict[str, torch.Tensor]:
     """One episode per sub-environment; per-env outcome tensors [E].
+
+    ``on_step(t, env, rows, running, ended)``, when given, is called after every step, before the
+    next observation becomes the current one: ``env`` is the env now playing (a compacted one
+    holds fewer sub-envs), ``rows`` the outcome slot of each of its sub-envs, ``running`` which of
+    them played this step and ``ended`` which ended on it. A measurement reads what an outcome
+    leaves out there (benchmarks/episode_anatomy.py) without a copy of this loop.
 
     Every ``check_every`` steps, when at most ``compact_at`` of the sub-envs still play and more
     than ``min_envs`` do, and ``rebuild(n)`` is given (a fresh env of the same config with ``n``
@@ -115,6 +122,8 @@ def run_episodes(
                     flags[k][rows] = torch.where(ended, nxt["info", k].reshape(n).bool(), flags[k][rows])
                 steps[rows] = torch.where(ended, t + 1, steps[rows])
                 kind[rows] = torch.where(ended, _collision_kind(nxt, n), kind[rows])
+                if on_step is not None:
+                    on_step(t, env, rows, running, ended)
                 finished[rows] |= ended
                 td = env.step_mdp(td)
                 if (t + 1) % check_every == 0:
