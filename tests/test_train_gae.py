@@ -5,12 +5,15 @@ Reference: the same ``MultiAgentGAE`` with ``shifted=False``, which runs the cri
 and on ``"next"`` separately and so makes no assumption about the rollout layout.
 """
 
+import math
+
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from torchrl.objectives import ValueEstimators
 
 from pursuit.training.builders import one_collected_batch
+from pursuit.training.logging_utils import update_metrics
 from pursuit.training.train import CONF_DIR, SHIFTED_VALID, make_update, train_keys_of
 
 
@@ -113,3 +116,34 @@ def test_actor_and_critic_gradients_are_clipped_apart():
     assert norm(stepped[big]) == pytest.approx(clip, rel=1e-4)
     for got, want in zip(stepped[small], reference[small]):
         torch.testing.assert_close(got, want)
+
+
+def test_a_step_with_non_finite_gradients_is_skipped_and_the_parameters_kept():
+    """One sample whose stored log-probability is far below the policy's (the collecting policy
+    put little mass where the action fell, as a residual near its braking's discontinuity does)
+    overflows the PPO ratio to inf; clipped, that step turned every parameter into NaN. The
+    trainer's step skips it: no optimiser step, Adam's moments and the parameters unchanged. The
+    next finite minibatch steps as usual."""
+    cfg, loss, data = collected_batch(max_steps=20)
+    data = shifted_advantages(loss, data)
+    batch = data.select(*train_keys_of(loss), strict=False).reshape(-1)[:256]
+    log_prob_key = loss.tensor_keys.sample_log_prob
+    poisoned = batch.clone()
+    poisoned.get(log_prob_key)[0] = -1e4  # exp(log pi - log pi_old) = inf in float32
+    poisoned.get(loss.tensor_keys.advantage)[0] = -1.0  # PPO's min then takes the unclipped ratio
+    optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
+    before = [p.detach().clone() for p in loss.parameters()]
+    out = make_update(loss, optim, 1.0)(poisoned)
+    assert float(out["skipped"]) == 1.0 and not torch.isfinite(out["grad_norm"])
+    assert all(torch.equal(a, p) for a, p in zip(before, loss.parameters())), "a skipped step moved one"
+    assert not optim.state, "Adam took the skipped step into its moments"
+    out = make_update(loss, optim, 1.0)(batch)
+    assert float(out["skipped"]) == 0.0 and torch.isfinite(out["grad_norm"])
+    assert all(torch.isfinite(p).all() for p in loss.parameters())
+    assert any(not torch.equal(a, p) for a, p in zip(before, loss.parameters())), "a finite step must step"
+    # the batch's logged means leave the skipped step out and count it
+    skipped = make_update(loss, optim, 1.0)(poisoned)
+    logged = update_metrics([skipped, out], planned_steps=4)
+    assert logged["train/skipped_steps"] == 1.0 and logged["train/update_fraction"] == 0.5
+    assert logged["train/grad_norm"] == pytest.approx(float(out["grad_norm"]))
+    assert math.isfinite(logged["train/loss_objective"]) and "train/skipped" not in logged

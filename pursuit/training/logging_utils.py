@@ -121,18 +121,29 @@ def _mean(x: torch.Tensor) -> float:
     return float(x.float().mean()) if x.numel() else math.nan
 
 
+def update_metrics(training_tds: list, planned_steps: int) -> dict[str, float]:
+    """The update's losses and diagnostics, means over the minibatch steps it took (a step skipped
+    for non-finite gradients is counted in ``train/skipped_steps`` and left out of the means: its
+    losses are the non-finite ones it skipped), and the share of the planned steps it ran."""
+    steps = torch.stack(training_tds).float()
+    skipped = (steps["skipped"].bool() if "skipped" in steps.keys()
+               else torch.zeros(len(steps), dtype=torch.bool))
+    losses = (steps[~skipped] if bool((~skipped).any()) else steps).mean().exclude("skipped")
+    return {**{f"train/{k}": float(v) for k, v in losses.items()},
+            "train/update_fraction": len(training_tds) / planned_steps,
+            "train/skipped_steps": float(skipped.sum())}
+
+
 def batch_metrics(data, training_tds: list, planned_steps: int, lr: float, curriculum, times: dict,
                   frames: int, iteration: int, residual_scale: float, gated: bool = True) -> dict[str, float]:
     """Every metric of one training batch: its episodes, reward terms, NaN actions, the update's
-    losses and diagnostics (means over its minibatch steps), exploration, curriculum and timing."""
-    losses = torch.stack(training_tds).float().mean()
+    losses and diagnostics (`update_metrics`), exploration, curriculum and timing."""
     return {
         **episode_metrics(data),
         **reward_term_metrics(data),
         **nan_action_metrics(data),
-        **{f"train/{k}": float(v) for k, v in losses.items()},
+        **update_metrics(training_tds, planned_steps),
         "train/lr": lr,
-        "train/update_fraction": len(training_tds) / planned_steps,
         **exploration_metrics(data, residual_scale),
         "curriculum/stage": curriculum.stage,
         "curriculum/recent_success": curriculum.success_rate,
@@ -177,6 +188,10 @@ class Progress:
         else:
             self.bar.update(batch_frames)
         self.bar.set_postfix(postfix)
+        if metrics.get("train/skipped_steps"):
+            self.write(f"pursuit-train: iteration {metrics['iteration']}: "
+                       f"{metrics['train/skipped_steps']:.0f} minibatch step(s) had non-finite gradients "
+                       f"and were skipped (parameters kept)")
         if metrics.get("env/nan_actions"):
             self.write(f"pursuit-train: iteration {metrics['iteration']}: {metrics['env/nan_actions']:.0f} "
                        f"agent-steps had a NaN action (read as 0); the policy has diverged")

@@ -235,7 +235,15 @@ def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = Fa
     ``bf16``: the loss forward under torch.autocast in bfloat16 (``train.update_dtype``); the
     backward runs outside it, as torch's autocast recipe says. ``actor=False``: the critic's loss
     alone (``train.critic_burn_in_frames``); the actor's parameters get no gradient, so Adam leaves
-    them as they are."""
+    them as they are.
+
+    A step whose gradients are not finite is skipped: no optimiser step, the parameters and Adam's
+    moments kept, ``skipped`` 1 in its diagnostics. A sample whose log-probability moved far (a
+    residual actor near its braking's discontinuity, at a std of 0.02) overflows the PPO ratio to
+    inf, and one such step, clipped, turned every parameter into NaN (LOCAL-NO-GATE seed 1,
+    2026-12-22, at iteration 604 of 976). On finite gradients the step is the usual one, bit
+    for bit. torchrl's ``max_importance_ratio`` would cap the ratio instead, but it also rescales
+    finite steps, so it is a preset value, not a guard."""
     actor_params = list(loss_module.actor_network_params.values(True, True))
     critic_params = list(loss_module.critic_network_params.values(True, True))
     max_norm = max_grad_norm or float("inf")
@@ -248,10 +256,13 @@ def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = Fa
         loss_value.backward()
         actor_norm = torch.nn.utils.clip_grad_norm_(actor_params, max_norm)
         critic_norm = torch.nn.utils.clip_grad_norm_(critic_params, max_norm)
-        optim.step()
+        finite = bool(torch.isfinite(actor_norm) & torch.isfinite(critic_norm))
+        if finite:
+            optim.step()
         optim.zero_grad()
         diagnostics = loss_vals.select(*LOSS_KEYS, *DIAGNOSTIC_KEYS, strict=False).detach()
-        return diagnostics.update({"grad_norm": actor_norm, "critic_grad_norm": critic_norm})
+        return diagnostics.update({"grad_norm": actor_norm, "critic_grad_norm": critic_norm,
+                                   "skipped": torch.tensor(0.0 if finite else 1.0)})
 
     return update
 
