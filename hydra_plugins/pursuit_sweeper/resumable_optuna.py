@@ -18,16 +18,24 @@ plugin's, unchanged: this class wraps it rather than copying its loop.
 # sys.modules first, and a dataclass with string annotations looks its module up there.
 import logging
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-import optuna
 from hydra.core.config_store import ConfigStore
 from hydra.core.utils import JobStatus
 from hydra_plugins.hydra_optuna_sweeper.config import OptunaSweeperConf
 from hydra_plugins.hydra_optuna_sweeper.optuna_sweeper import OptunaSweeper
 
 from pursuit.study_storage import open_storage  # retries a creation race (two processes, one new file)
+
+# optuna 2.10's storage models emit SQLAlchemy 1.4's 2.0-migration notice (a DeprecationWarning) on
+# import. Hydra's plugin scanner records any warning a plugin's import raises and prints it as a
+# line on every command, which broke the one-line errors (tests/test_train.py) whenever no earlier
+# import in the process had already shown it.
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore", DeprecationWarning)
+    import optuna
 
 log = logging.getLogger(__name__)
 
