@@ -350,3 +350,35 @@ def test_the_visibility_gate_can_be_left_out_of_training():
         assert any(isinstance(t, VisibilityGate) for t in env.transform) is gated
         assert env.base_env.game.training_gate is gated
         env.close()
+
+
+def test_a_run_whose_parameters_stop_being_finite_stops_on_one_line_and_saves_nothing_after(
+        monkeypatch, capsys, tmp_path):
+    """A backstop behind the skipped non-finite step: a run whose weights turned NaN anyway stops
+    with one line naming the checkpoint to resume from, and writes no checkpoint of NaN weights
+    (a diverged run of 2026-12-22 played out its budget on NaN and overwrote its good ones)."""
+    import pursuit.training.train as train_module
+
+    real = train_module.make_update
+    first_checkpoint = tmp_path / "checkpoints" / "last.pt"
+
+    def poisons_the_second_iteration(loss_module, *args, **kwargs):
+        step = real(loss_module, *args, **kwargs)
+
+        def update(minibatch):
+            out = step(minibatch)
+            if first_checkpoint.is_file():  # iteration 2 on: the first one's checkpoint is written
+                with torch.no_grad():
+                    next(loss_module.parameters()).fill_(float("nan"))
+            return out
+
+        return update
+
+    monkeypatch.setattr(train_module, "make_update", poisons_the_second_iteration)
+    code = run_main(monkeypatch, *TINY, "train.total_frames=4096", "train.checkpoint_every=1",
+                    f"hydra.run.dir={tmp_path}")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and "not finite" in err[-1] and "last.pt" in err[-1], err
+    saved = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert saved["iteration"] == 1 and all(
+        torch.isfinite(v).all() for v in saved["policy"].values() if torch.is_tensor(v))

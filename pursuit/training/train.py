@@ -37,6 +37,7 @@ from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config_checks import validate
 from pursuit.devices import native_bf16, resolve_device
+from pursuit.errors import PursuitError
 from pursuit.extras import MissingExtraError
 from pursuit.training import checkpoint as ckpt
 from pursuit.training.builders import (
@@ -140,6 +141,14 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         with set_recurrent_mode(recurrent):
             training_tds = ppo_epochs(update if actor_learns else critic_update, replay_buffer,
                                       planned_steps, cfg.algorithm.target_kl)
+        if not all(bool(torch.isfinite(p).all()) for p in loss_module.parameters()):
+            # A backstop behind make_update's skip: a run whose weights are gone writes no
+            # checkpoint over the good ones and stops, rather than play out its budget on NaN.
+            last = checkpoint_dir / "last.pt"
+            raise DivergedError(
+                f"iteration {iteration}: the networks' parameters are not finite (the run diverged) and "
+                f"nothing after {'the last checkpoint, ' + str(last) if last.is_file() else 'the start'} "
+                f"is saved; resume from it with train.resume=<checkpoint> or change the settings")
         if actor_learns:  # the adaptive lr reads the actor's KL, which a burn-in holds at zero
             step_schedule(scheduler, training_tds)
         # After the update, which read this batch's log-probabilities at the std that sampled it.
@@ -220,6 +229,11 @@ def critic_burn_in_end(curriculum, burn_in_frames: int) -> int:
     run reads the same)."""
     last_promotion = curriculum.promotions[-1][0] if curriculum.promotions else 0
     return last_promotion + burn_in_frames if burn_in_frames else 0
+
+
+class DivergedError(PursuitError):
+    """A training run whose parameters stopped being finite; the message names the checkpoint to
+    resume from."""
 
 
 def say(line: str) -> None:
