@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 from test_train_models import N_AGENTS, OBS_DIM, action_spec, model_cfg
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pursuit.baselines.guidance import brake_time, make_guidance_policy, make_prior, ray_cover_cos
+from pursuit.baselines.guidance import brake_time, braked, make_guidance_policy, make_prior, ray_cover_cos
 from pursuit.config import ModelConfig
 from pursuit.env.config import EnvConfig
 from pursuit.env.layout import PROFILES, masked_slice
@@ -225,3 +225,30 @@ def test_a_braked_residual_cannot_fly_into_what_the_prior_brakes_for():
     torch.testing.assert_close(braked_loc[:, 0], torch.tensor([limit, limit]), atol=1e-5, rtol=0)
     torch.testing.assert_close(added_loc[0], braked_loc[0], atol=0, rtol=0)
     assert added_loc[1, 0] > limit + 0.9
+
+
+def test_the_braking_gradient_is_finite_where_a_ray_has_exactly_no_room():
+    """A ray whose return sits exactly at the braking distance from the flight line (room 0 in
+    `braked`) met sqrt's infinite slope at 0 and gave the actor a NaN gradient; one such sample
+    turned a training run into NaN (2026-12-22). The gradient is finite there now."""
+    rays, d = UNIT_RAYS.float(), 2.48
+    g = torch.Generator().manual_seed(0)
+    hits = 0
+    for _ in range(200):
+        v = torch.randn(1, 3, generator=g) * 5
+        cos = (v / v.norm()) @ rays.T
+        k = int(torch.argmax(((cos > 0.2) & (cos < 0.95)).float()))
+        r = torch.full((1, 26), 30.0)
+        r0 = (d * d / (1 - cos[0, k] ** 2)).sqrt()
+        for step in range(-64, 65):  # the floats next to the exact distance, one ulp apart
+            r[0, k] = r0 + step * torch.finfo(torch.float32).eps * r0
+            room = d * d - (1.0 - cos * cos).clamp_min(0.0) * r * r
+            if float(room[0, k]) == 0.0:
+                leaf = v.clone().requires_grad_()
+                braked(leaf, r, rays, d, 0.95).sum().backward()
+                assert torch.isfinite(leaf.grad).all(), leaf.grad
+                hits += 1
+                break
+        if hits >= 3:
+            break
+    assert hits >= 3, "no exact-zero room constructed; the test checks nothing"

@@ -141,8 +141,14 @@ def braked(v: torch.Tensor, ranges: torch.Tensor, rays: torch.Tensor, distance: 
     cos = (v / speed) @ rays.T
     # In place where it can be: the call runs on every pursuer-observation of a rollout.
     room_sq = (1.0 - cos * cos).clamp_min_(0.0).mul_(ranges * ranges).neg_().add_(distance * distance)
-    passes = (cos > 0).logical_and_(room_sq > 0)
-    travel = (ranges * cos).sub_(room_sq.clamp_min_(0.0).sqrt_()).clamp_min_(0.0)
+    inside = room_sq > 0
+    passes = (cos > 0).logical_and_(inside)
+    # sqrt(max(room, 0)) with a gradient that stays finite where room is exactly 0: sqrt's slope
+    # there is infinite, times the zero that flows back to a ray that limits nothing is NaN, and
+    # one such sample turned a training run's every weight into NaN (LOCAL-NO-GATE seed 0,
+    # 2026-12-22). The double where keeps the forward bit for bit and gives those rays 0.
+    root = torch.where(inside, room_sq.masked_fill(~inside, 1.0).sqrt(), 0.0)
+    travel = (ranges * cos).sub_(root).clamp_min_(0.0)
     limit = travel.div_(time).masked_fill_(passes.logical_not_(), 1e9)
     v = v * (limit.amin(-1, keepdim=True) / speed).clamp_(max=1.0)
     nearest_range, nearest = ranges.min(-1, keepdim=True)

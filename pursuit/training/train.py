@@ -252,12 +252,10 @@ def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = Fa
     them as they are.
 
     A step whose gradients are not finite is skipped: no optimiser step, the parameters and Adam's
-    moments kept, ``skipped`` 1 in its diagnostics. A sample whose log-probability moved far (a
-    residual actor near its braking's discontinuity, at a std of 0.02) overflows the PPO ratio to
-    inf, and one such step, clipped, turned every parameter into NaN (LOCAL-NO-GATE seed 1,
-    2026-12-22, at iteration 604 of 976). On finite gradients the step is the usual one, bit
-    for bit. torchrl's ``max_importance_ratio`` would cap the ratio instead, but it also rescales
-    finite steps, so it is a preset value, not a guard."""
+    moments kept, ``skipped`` 1 in its diagnostics. One NaN gradient (from the prior's braking,
+    since fixed there: ``braked``), clipped and stepped, had turned every parameter of a run into
+    NaN (LOCAL-NO-GATE, 2026-12-22); the skip keeps any such step from doing so again. On finite
+    gradients the step is the usual one, bit for bit."""
     actor_params = list(loss_module.actor_network_params.values(True, True))
     critic_params = list(loss_module.critic_network_params.values(True, True))
     max_norm = max_grad_norm or float("inf")
