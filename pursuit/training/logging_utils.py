@@ -126,8 +126,7 @@ def update_metrics(training_tds: list, planned_steps: int) -> dict[str, float]:
     for non-finite gradients is counted in ``train/skipped_steps`` and left out of the means: its
     losses are the non-finite ones it skipped), and the share of the planned steps it ran."""
     steps = torch.stack(training_tds).float()
-    skipped = (steps["skipped"].bool() if "skipped" in steps.keys()
-               else torch.zeros(len(steps), dtype=torch.bool))
+    skipped = steps["skipped"].bool()  # every step of make_update says whether it was skipped
     losses = (steps[~skipped] if bool((~skipped).any()) else steps).mean().exclude("skipped")
     return {**{f"train/{k}": float(v) for k, v in losses.items()},
             "train/update_fraction": len(training_tds) / planned_steps,

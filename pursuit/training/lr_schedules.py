@@ -47,7 +47,7 @@ def step_schedule(scheduler, training_tds: list) -> None:
     did so from 2026-12-21 until 2026-12-22)."""
     factor = scheduler.lr_lambdas[0]
     if isinstance(factor, KLAdaptiveFactor):
-        kls = [t["kl_approx"] for t in training_tds if not float(t.get("skipped", 0.0))]  # steps taken
+        kls = [t["kl_approx"] for t in training_tds if not float(t["skipped"])]  # the steps taken
         if kls:
             factor.update(abs(float(torch.stack(kls).mean())))
     scheduler.step()
