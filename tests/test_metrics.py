@@ -12,9 +12,11 @@ from pursuit.evaluation.metrics import (
     EpisodeTableError,
     concat_tables,
     make_table,
+    paired_between_methods,
     paired_difference,
     paired_over_runs,
     read_csv,
+    select,
     summarise,
     summarise_by,
     write_csv,
@@ -181,6 +183,34 @@ def test_paired_over_runs_averages_the_runs_and_the_hierarchical_ci_carries_thei
     assert (pooled["ci_low"], pooled["ci_high"]) == pytest.approx((lone["ci_low"], lone["ci_high"]))
     with pytest.raises(ValueError, match="ci must be"):
         paired_over_runs(runs, ref, ci="bogus")
+
+
+def test_between_two_single_runs_is_the_paired_difference_and_between_methods_averages_their_runs():
+    """One run against one run: the same pairs, the same seeded bootstrap, so the same point and CI
+    as ``paired_difference`` (computed apart). Two runs (always 1, always 0) against a run that
+    always fails: per spawn 0.5; the stratified CI is the point, the hierarchical one spans the runs."""
+    rng = np.random.default_rng(3)
+    seeds = [0] * 80 + [1] * 120
+    a, b = table_from(seeds, rng.random(200) < 0.6), table_from(seeds, rng.random(200) < 0.4)
+    one, ref = paired_between_methods([a], [b], n_boot=1000), paired_difference(a, b, n_boot=1000)
+    assert one["mean"] == pytest.approx(ref["mean"]) and one["pairs"] == 200
+    assert (one["ci_low"], one["ci_high"]) == pytest.approx((ref["ci_low"], ref["ci_high"]))
+    assert one["a_mean"] == pytest.approx(ref["table_mean"]) and one["runs"] == (1, 1)
+    never = table_from(seeds, np.zeros(200, bool))
+    runs = [table_from(seeds, np.ones(200, bool)), never]
+    d = paired_between_methods(runs, [never], n_boot=2000)
+    assert d["mean"] == pytest.approx(0.5) == d["ci_low"] == d["ci_high"]
+    h = paired_between_methods(runs, [never], n_boot=2000, ci="hierarchical")
+    assert h["ci_low"] == pytest.approx(0.0) and h["ci_high"] == pytest.approx(1.0)
+    # Swapping the sides negates the difference; collision is read the same way.
+    assert paired_between_methods([never], runs)["mean"] == pytest.approx(-0.5)
+    # Only the spawns every run holds are pairs: a run of half the episodes halves them.
+    half = select(a, np.arange(200) < 100)
+    assert paired_between_methods([a, half], [b])["pairs"] == 100
+    with pytest.raises(EpisodeTableError, match="share no"):
+        paired_between_methods([table_from([0, 0], [1, 0])], [table_from([1, 1], [1, 0])])
+    with pytest.raises(ValueError, match="ci must be"):
+        paired_between_methods([a], [b], ci="bogus")
 
 
 def test_paired_difference_refuses_tables_without_shared_spawns():

@@ -7,8 +7,9 @@ import pytest
 from matplotlib.image import imread
 
 from pursuit.evaluation import metrics
+from pursuit.reporting.paired import ordering_verdict, paired_verdicts
 from pursuit.reporting.report import main, write_report
-from pursuit.reporting.tables import PAPER_MAIN, marl_eval_json, paired_verdicts, plot_sweep
+from pursuit.reporting.tables import PAPER_MAIN, marl_eval_json, plot_sweep
 
 SUITES = {
     "main": ("none", [None]),
@@ -197,6 +198,26 @@ def test_every_method_is_read_against_guidance_on_the_same_spawns(tmp_path):
     assert "Paired against GUIDANCE" not in alone
 
 
+def test_the_papers_orderings_are_read_on_the_same_spawns(tmp_path):
+    """OURS-LITE's two runs capture on 4/4 and 3/4 of each evaluation seed's spawns, FULL OBS's one
+    run on 3/4: per spawn 0 on three and +0.5 on the fourth, +0.125 in all, collision the mirror;
+    the paper's difference 0.753 - 0.721. Eight spawns cannot tell it apart from zero."""
+    for seed in (0, 1):
+        write_run(tmp_path / f"o{seed}", "ours_lite", seed, "main")
+    write_run(tmp_path / "f1", "full_obs", 1, "main")
+    text = write_report([tmp_path], tmp_path / "report", n_boot=400, episodes=None).markdown.read_text()
+    assert "## The paper's orderings, on the same spawns" in text
+    row = next(line for line in text.splitlines() if line.startswith("| OURS-LITE > FULL OBS |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "nominal" and cells[2].startswith("+0.125 [") and cells[3] == "+0.032"
+    assert cells[4] == "not told apart" and cells[5].startswith("-0.125 [")
+    assert cells[6:] == ["2 vs 1", "8"]
+    # Only orderings whose two methods are both present: one row here.
+    assert sum(line.startswith("| OURS-LITE > ") for line in text.splitlines()) == 1
+    alone = write_report([tmp_path / "o0"], tmp_path / "r2", n_boot=50, episodes=None).markdown.read_text()
+    assert "The paper's orderings" not in alone
+
+
 def test_the_verdict_says_who_won_from_the_paired_ci():
     def row(low, high):
         d = {"mean": (low + high) / 2, "ci_low": low, "ci_high": high, "pairs": 500, "per_run": []}
@@ -208,6 +229,8 @@ def test_the_verdict_says_who_won_from_the_paired_ci():
     assert [s.split(": ")[1].split(" on ")[0] for s in said] == [
         "OURS-LITE beat GUIDANCE", "GUIDANCE beat OURS-LITE",
         "OURS-LITE and GUIDANCE could not be told apart"]
+    assert [ordering_verdict({"ci_low": lo, "ci_high": hi}) for lo, hi in ((0.01, 0.1), (-0.1, -0.01),
+            (-0.05, 0.05))] == ["holds", "reversed", "not told apart"]
 
 
 def test_main_heading_names_a_stage_other_than_five(tmp_path):

@@ -216,16 +216,18 @@ def summarise_by(table: EpisodeTable, key: str = "setting", **kwargs) -> dict[st
     return {k: summarise(select(table, table[key] == k), **kwargs) for k in order}
 
 
+def _keyed(table: EpisodeTable, metric: str) -> dict:
+    """{(setting, seed, episode): metric}: an episode's spawn is named by these three (SPEC §9)."""
+    return {(str(s), int(seed), int(ep)): float(v)
+            for s, seed, ep, v in zip(table["setting"], table["seed"], table["episode"], table[metric])}
+
+
 def _matched(table: EpisodeTable, reference: EpisodeTable, metric: str):
     """(keys, a, b): the (setting, seed, episode) both tables hold, and each side's metric by key."""
     if metric not in RATE_METRICS + MEAN_METRICS:
         raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
 
-    def keyed(t):
-        return {(str(s), int(seed), int(ep)): float(v)
-                for s, seed, ep, v in zip(t["setting"], t["seed"], t["episode"], t[metric])}
-
-    a, b = keyed(table), keyed(reference)
+    a, b = _keyed(table, metric), _keyed(reference, metric)
     keys = sorted(set(a) & set(b))
     if not keys:
         raise EpisodeTableError(
@@ -313,3 +315,56 @@ def paired_over_runs(
     low, high = np.quantile(boot.mean(axis=1), [alpha, 1.0 - alpha])
     return {"metric": metric, "mean": float(np.mean(per_run)), "ci_low": float(low),
             "ci_high": float(high), "per_run": per_run, "pairs": pairs, "ci_method": ci}
+
+
+def paired_between_methods(
+    tables_a: list[EpisodeTable],
+    tables_b: list[EpisodeTable],
+    metric: str = "success",
+    *,
+    n_boot: int = 2000,
+    confidence: float = 0.95,
+    rng_seed: int = 0,
+    ci: str = "stratified",
+) -> dict:
+    """Method A minus method B on the spawns every run of both holds (the paper's orderings, read
+    on the same spawns): per spawn, the mean over A's training runs minus the mean over B's; the
+    difference is the mean over spawns. The CI resamples spawns within each evaluation seed, one draw
+    for both methods and all their runs (so the pairing holds across them); ``ci="hierarchical"``
+    also resamples each method's runs. ``paired_over_runs`` is the case of B = one reference
+    (except that it resamples each run's pairs apart)."""
+    if ci not in ("stratified", "hierarchical"):
+        raise ValueError(f"ci must be 'stratified' or 'hierarchical', got {ci!r}")
+    if not tables_a or not tables_b:
+        raise EpisodeTableError("paired_between_methods needs at least one run's table on each side")
+    if metric not in RATE_METRICS + MEAN_METRICS:
+        raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
+    keyed = [_keyed(t, metric) for t in [*tables_a, *tables_b]]
+    keys = sorted(set.intersection(*(set(k) for k in keyed)))
+    if not keys:
+        raise EpisodeTableError(
+            "the two methods' runs share no (setting, seed, episode); evaluate them on the same seeds"
+        )
+    values = np.array([[k[key] for key in keys] for k in keyed])  # [runs_a + runs_b, spawns]
+    a, b = values[: len(tables_a)], values[len(tables_a):]
+    rng = np.random.default_rng(rng_seed)
+
+    def run_weights(n_runs: int) -> np.ndarray:  # [n_boot, n_runs], each row sums to 1
+        if ci == "stratified":
+            return np.full((n_boot, n_runs), 1.0 / n_runs)
+        picks = rng.integers(0, n_runs, size=(n_boot, n_runs))
+        return np.stack([np.bincount(p, minlength=n_runs) for p in picks]) / n_runs
+
+    diff = run_weights(len(a)) @ a - run_weights(len(b)) @ b  # [n_boot, spawns], runs resampled
+    seeds = np.array([k[1] for k in keys])
+    boot = np.zeros(n_boot)
+    for s in np.unique(seeds):
+        g = np.flatnonzero(seeds == s)
+        picks = g[rng.integers(0, len(g), size=(n_boot, len(g)))]
+        boot += np.take_along_axis(diff, picks, axis=1).sum(axis=1)
+    boot /= len(keys)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(boot, [alpha, 1.0 - alpha])
+    return {"metric": metric, "mean": float(a.mean() - b.mean()), "ci_low": float(low),
+            "ci_high": float(high), "a_mean": float(a.mean()), "b_mean": float(b.mean()),
+            "pairs": len(keys), "runs": (len(a), len(b)), "ci_method": ci}

@@ -32,15 +32,19 @@ from pursuit.cli_args import one_line_errors
 from pursuit.errors import PursuitError
 from pursuit.evaluation import metrics
 from pursuit.evaluation.config import SUITES
+from pursuit.reporting.paired import (
+    ordering_rows,
+    ordering_table,
+    paired_rows,
+    paired_table,
+    paired_verdicts,
+)
 from pursuit.reporting.tables import (
     SWEEP_LABELS,
     display_name,
     failure_table,
     main_table,
     marl_eval_json,
-    paired_rows,
-    paired_table,
-    paired_verdicts,
     plot_sweep,
     sweep_series,
     sweep_table,
@@ -185,6 +189,13 @@ def write_report(
                "setting, evaluation seed and episode index), the mean over its training runs with a "
                f"95 % bootstrap CI ({ci}); GUIDANCE is the prior every residual actor starts from.", "",
                *paired, ""]
+    orderings = ordering_table(ordering_rows(results, n_boot=n_boot, ci=ci))
+    if orderings:
+        md += ["## The paper's orderings, on the same spawns", "",
+               "Each ordering the paper's Stage-5 table shows between learned methods: the higher "
+               "method's success minus the lower's on the same spawns (per spawn, the mean over each "
+               f"method's training runs), with a 95 % bootstrap CI ({ci}); 'holds' when the CI is above "
+               "zero, 'reversed' when below.", "", *orderings, ""]
     plots, all_series = {}, {}
     sweeps = SUITES[1:]  # the protocol's order after main
     for suite in [s for s in sweeps if s in results] + sorted(

@@ -1,5 +1,5 @@
 """The report's content from gathered results: the paper's reference numbers, the Markdown tables
-(main, sweeps, zero-shot, paired against GUIDANCE), the sweep plots and the marl-eval export.
+(main, sweeps, zero-shot, failure kinds), the sweep plots and the marl-eval export.
 
 Kept apart from `pursuit.reporting.report`, which finds evaluation runs, gathers their episode tables and
 writes the report; everything here is a pure function of the gathered ``results``.
@@ -257,79 +257,6 @@ def zeroshot_table(by_method: dict) -> list[str]:
             f"{_fmt(mt['steps'], 1)} | {_fmt(mt['return'], 2)} |"
         )
     return lines + ["", f"For comparison, {PAPER_ZEROSHOT_NOTE}."]
-
-
-PAIRED_REFERENCE = "guidance"  # SPEC §9: every row is read against GUIDANCE on the same spawns
-
-
-def _runs_of(entry: dict) -> list:
-    """A gathered method's episode table, one table per training run (a single run: one table)."""
-    table = entry["table"]
-    if entry["unit"] != "run":
-        return [table]
-    return [metrics.select(table, table["unit"] == u) for u in dict.fromkeys(table["unit"].tolist())]
-
-
-def _signed(d: dict) -> str:
-    return f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]"
-
-
-def paired_rows(results: dict, *, n_boot: int = 2000, ci: str = "stratified") -> list[dict]:
-    """Each method minus GUIDANCE on the same spawns, per suite and setting (SPEC §9): success and
-    collision as ``metrics.paired_over_runs`` gives them (the mean over the method's training runs,
-    its CI, each run's own). Empty without GUIDANCE; a setting GUIDANCE lacks is left out."""
-    rows = []
-    for suite, by_method in results.items():
-        if PAIRED_REFERENCE not in by_method:
-            continue
-        reference = by_method[PAIRED_REFERENCE]["table"]
-        for method in method_order(m for m in by_method if m != PAIRED_REFERENCE):
-            entry = by_method[method]
-            runs = _runs_of(entry)
-            for setting in entry["settings"]:
-                ref = metrics.select(reference, reference["setting"] == setting)
-                tables = [metrics.select(t, t["setting"] == setting) for t in runs]
-                if metrics.num_rows(ref) == 0 or not all(metrics.num_rows(t) for t in tables):
-                    continue
-                try:
-                    d = {m: metrics.paired_over_runs(tables, ref, m, n_boot=n_boot, ci=ci)
-                         for m in ("success", "collision")}
-                except metrics.EpisodeTableError:  # evaluated on other seeds: nothing to pair
-                    continue
-                rows.append({"suite": suite, "setting": setting, "method": display_name(method),
-                             "runs": len(tables), **d})
-    return rows
-
-
-def paired_table(rows: list[dict]) -> list[str]:
-    """``paired_rows`` as a Markdown table (empty when there is nothing to pair)."""
-    if not rows:
-        return []
-    lines = ["| suite | setting | method | success − GUIDANCE | collision − GUIDANCE | per run (success) | "
-             "runs | pairs |", "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        per_run = " / ".join(f"{x:+.3f}" for x in r["success"]["per_run"])
-        cells = [r["suite"], r["setting"], r["method"], _signed(r["success"]), _signed(r["collision"]),
-                 per_run, str(r["runs"]), str(r["success"]["pairs"])]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines
-
-
-def paired_verdicts(rows: list[dict], suite: str = "main") -> list[str]:
-    """One sentence per method of ``suite``: whether it beat GUIDANCE on the same spawns (the
-    success CI above zero), lost to it (below), or could not be told apart."""
-    out = []
-    for r in (r for r in rows if r["suite"] == suite):
-        d = r["success"]
-        if d["ci_low"] > 0:
-            word = f"{r['method']} beat GUIDANCE"
-        elif d["ci_high"] < 0:
-            word = f"GUIDANCE beat {r['method']}"
-        else:
-            word = f"{r['method']} and GUIDANCE could not be told apart"
-        out.append(f"{suite}/{r['setting']}: {word} on the same {d['pairs']} spawns (success "
-                   f"{_signed(d)}, collision {_signed(r['collision'])}; {r['runs']} run(s))")
-    return out
 
 
 FAILURE_KINDS = ("obstacle", "team", "shield")  # the episode table's collision_kind values

@@ -1,0 +1,142 @@
+"""The report's paired readings (SPEC §9): every method against GUIDANCE on the same spawns, and the
+paper's orderings of the learned methods, each a difference on the same spawns with its CI.
+
+A pure function of the gathered ``results``, like `pursuit.reporting.tables`.
+"""
+
+from __future__ import annotations
+
+from pursuit.evaluation import metrics
+from pursuit.reporting.tables import PAPER_MAIN, display_name, method_order
+
+PAIRED_REFERENCE = "guidance"  # SPEC §9: every row is read against GUIDANCE on the same spawns
+
+
+def _runs_of(entry: dict) -> list:
+    """A gathered method's episode table, one table per training run (a single run: one table)."""
+    table = entry["table"]
+    if entry["unit"] != "run":
+        return [table]
+    return [metrics.select(table, table["unit"] == u) for u in dict.fromkeys(table["unit"].tolist())]
+
+
+def _signed(d: dict) -> str:
+    return f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]"
+
+
+def paired_rows(results: dict, *, n_boot: int = 2000, ci: str = "stratified") -> list[dict]:
+    """Each method minus GUIDANCE on the same spawns, per suite and setting (SPEC §9): success and
+    collision as ``metrics.paired_over_runs`` gives them (the mean over the method's training runs,
+    its CI, each run's own). Empty without GUIDANCE; a setting GUIDANCE lacks is left out."""
+    rows = []
+    for suite, by_method in results.items():
+        if PAIRED_REFERENCE not in by_method:
+            continue
+        reference = by_method[PAIRED_REFERENCE]["table"]
+        for method in method_order(m for m in by_method if m != PAIRED_REFERENCE):
+            entry = by_method[method]
+            runs = _runs_of(entry)
+            for setting in entry["settings"]:
+                ref = metrics.select(reference, reference["setting"] == setting)
+                tables = [metrics.select(t, t["setting"] == setting) for t in runs]
+                if metrics.num_rows(ref) == 0 or not all(metrics.num_rows(t) for t in tables):
+                    continue
+                try:
+                    d = {m: metrics.paired_over_runs(tables, ref, m, n_boot=n_boot, ci=ci)
+                         for m in ("success", "collision")}
+                except metrics.EpisodeTableError:  # evaluated on other seeds: nothing to pair
+                    continue
+                rows.append({"suite": suite, "setting": setting, "method": display_name(method),
+                             "runs": len(tables), **d})
+    return rows
+
+
+def paired_table(rows: list[dict]) -> list[str]:
+    """``paired_rows`` as a Markdown table (empty when there is nothing to pair)."""
+    if not rows:
+        return []
+    lines = ["| suite | setting | method | success − GUIDANCE | collision − GUIDANCE | per run (success) | "
+             "runs | pairs |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        per_run = " / ".join(f"{x:+.3f}" for x in r["success"]["per_run"])
+        cells = [r["suite"], r["setting"], r["method"], _signed(r["success"]), _signed(r["collision"]),
+                 per_run, str(r["runs"]), str(r["success"]["pairs"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def paired_verdicts(rows: list[dict], suite: str = "main") -> list[str]:
+    """One sentence per method of ``suite``: whether it beat GUIDANCE on the same spawns (the
+    success CI above zero), lost to it (below), or could not be told apart."""
+    out = []
+    for r in (r for r in rows if r["suite"] == suite):
+        d = r["success"]
+        if d["ci_low"] > 0:
+            word = f"{r['method']} beat GUIDANCE"
+        elif d["ci_high"] < 0:
+            word = f"GUIDANCE beat {r['method']}"
+        else:
+            word = f"{r['method']} and GUIDANCE could not be told apart"
+        out.append(f"{suite}/{r['setting']}: {word} on the same {d['pairs']} spawns (success "
+                   f"{_signed(d)}, collision {_signed(r['collision'])}; {r['runs']} run(s))")
+    return out
+
+
+# The paper's Stage-5 table orders the learned methods OURS-LITE > FULL OBS > EUCLIDEAN >
+# LOCAL-NO-GATE > CTDE MAPPO by success. Each claim read here is one adjacent pair of that order,
+# plus OURS-LITE above LOCAL-NO-GATE (the gate, the paper's central ablation) and CTDE MAPPO
+# lowest read against OURS-LITE; (higher, lower) in the paper's reading.
+PAPER_ORDERINGS = (
+    ("ours_lite", "full_obs"),
+    ("full_obs", "euclidean"),
+    ("euclidean", "local_no_gate"),
+    ("local_no_gate", "ctde_mappo"),
+    ("ours_lite", "local_no_gate"),
+    ("ours_lite", "ctde_mappo"),
+)
+
+
+def ordering_rows(results: dict, suite: str = "main", *, n_boot: int = 2000,
+                  ci: str = "stratified") -> list[dict]:
+    """Each of the paper's orderings present in ``suite``: the higher method's success (and collision)
+    minus the lower's on the same spawns, over both methods' training runs
+    (``metrics.paired_between_methods``); the paper's own difference beside it."""
+    by_method = results.get(suite, {})
+    rows = []
+    for high, low in PAPER_ORDERINGS:
+        if high not in by_method or low not in by_method:
+            continue
+        runs_h, runs_l = _runs_of(by_method[high]), _runs_of(by_method[low])
+        for setting in by_method[high]["settings"]:
+            th = [metrics.select(t, t["setting"] == setting) for t in runs_h]
+            tl = [metrics.select(t, t["setting"] == setting) for t in runs_l]
+            if not all(metrics.num_rows(t) for t in th + tl):
+                continue
+            try:
+                d = {m: metrics.paired_between_methods(th, tl, m, n_boot=n_boot, ci=ci)
+                     for m in ("success", "collision")}
+            except metrics.EpisodeTableError:  # evaluated on other seeds: nothing to pair
+                continue
+            paper = PAPER_MAIN[display_name(high)]["success"][0] - PAPER_MAIN[display_name(low)]["success"][0]
+            rows.append({"suite": suite, "setting": setting, "high": display_name(high),
+                         "low": display_name(low), "paper": paper, **d})
+    return rows
+
+
+def ordering_verdict(d: dict) -> str:
+    """'holds' (the CI above zero), 'reversed' (below) or 'not told apart' (it spans zero)."""
+    return "holds" if d["ci_low"] > 0 else "reversed" if d["ci_high"] < 0 else "not told apart"
+
+
+def ordering_table(rows: list[dict]) -> list[str]:
+    """``ordering_rows`` as a Markdown table (empty when no ordering has both methods)."""
+    if not rows:
+        return []
+    lines = ["| the paper's ordering | setting | success difference (ours) | paper | ours | "
+             "collision difference | runs | spawns |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        s = r["success"]
+        cells = [f"{r['high']} > {r['low']}", r["setting"], _signed(s), f"{r['paper']:+.3f}",
+                 ordering_verdict(s), _signed(r["collision"]), "{} vs {}".format(*s["runs"]), str(s["pairs"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
