@@ -289,8 +289,8 @@ def test_end_to_end_train_evaluate_report(tmp_path, capsys):
         for name in ("z_slices.png", "trajectory_3d.png", "episode.gif"):
             assert (tmp_path / "report" / "episodes" / method / name).stat().st_size > 1000
             assert f"episodes/{method}/{name}" in report
-    assert "![training curves](training_curves.png)" in report
-    assert (tmp_path / "report" / "training_curves.png").stat().st_size > 1000
+    assert "![training curves](training_curves_ours_lite.png)" in report
+    assert (tmp_path / "report" / "training_curves_ours_lite.png").stat().st_size > 1000
     assert "## Sweep: speed" in report and "OURS-LITE" in report and "APF+PN" in report
     assert (tmp_path / "report" / "speed.png").stat().st_size > 1000
     marl = json.loads((tmp_path / "report" / "marl_eval.json").read_text())

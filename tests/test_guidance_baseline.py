@@ -54,7 +54,7 @@ def test_the_default_prior_holds_its_heading_and_old_checkpoints_keep_their_turn
     td["agents", "observation"][..., 0:26] = 1.0  # open space: the braking leaves the command
     action = policy(td)["agents", "action"]
     assert torch.equal(action[..., 3], torch.zeros(64, N_AGENTS)) and action[..., :3].abs().amax() > 0.5
-    stored = OmegaConf.load(Path(__file__).parents[1] / "models/2026-12-21-gru/ours_lite_s0/config.yaml")
+    stored = OmegaConf.load(Path(__file__).parents[1] / "tests/data/config_2026-12-21_gru.yaml")
     assert stored.model.prior_yaw_gain == 2.0
 
 

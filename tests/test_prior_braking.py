@@ -189,7 +189,7 @@ def test_checkpoints_before_the_braking_load_without_it_and_eval_can_turn_it_off
     from pursuit.evaluation.eval import _source
     from pursuit.training.builders import config_from_yaml
 
-    stored = Path(__file__).parents[1] / "models/2026-12-22-std002/ours_lite_s0/config.yaml"
+    stored = Path(__file__).parents[1] / "tests/data/config_2026-12-22_before_braking.yaml"
     assert config_from_yaml(stored.read_text()).model.prior_brake is False
     source = _source(compose_eval("suite=main", "baseline=guidance", "baseline.prior_brake=false"))
     assert source.config.model.prior_brake is False and source.meta["prior_brake"] is False

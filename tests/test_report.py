@@ -218,6 +218,42 @@ def test_the_papers_orderings_are_read_on_the_same_spawns(tmp_path):
     assert "The paper's orderings" not in alone
 
 
+def write_log(run_dir, name, stages):
+    """A csv training log as pursuit-train writes it: one row per iteration at step = frames."""
+    scalars = run_dir / "csv" / name / "scalars"
+    for metric, values in (("episode/success", np.linspace(0, 1, len(stages))),
+                           ("episode/collision", np.linspace(1, 0, len(stages))),
+                           ("episode/return", np.ones(len(stages))), ("curriculum/stage", stages)):
+        (scalars / metric).parent.mkdir(parents=True, exist_ok=True)
+        rows = "".join(f"{1000 * (i + 1)},{v}\n" for i, v in enumerate(values))
+        (scalars / f"{metric}.csv").write_text(rows)
+
+
+def test_curves_come_from_the_logs_shipped_beside_the_checkpoints(tmp_path):
+    """`--curves models`: one figure per method, a line per logged run, named off the log's run
+    name; the evaluated checkpoints' own paths (long gone on another clone) are not needed."""
+    write_run(tmp_path / "eval" / "o", "ours_lite", 0, "main")
+    for name in ("ours_lite_s0", "ours_lite_s1", "ctde_mappo_s0"):
+        write_log(tmp_path / "models" / name, name, [1, 1, 2, 2, 3])
+    (tmp_path / "models" / "full_obs_s0").mkdir()  # shipped without a log: no figure
+    out = tmp_path / "report"
+    assert main([str(tmp_path / "eval"), "--out", str(out), "--n-boot", "50", "--no-episodes",
+                 "--curves", str(tmp_path / "models")]) == 0
+    text = (out / "report.md").read_text()
+    curves = text.split("## Training curves")[1]
+    assert "### OURS-LITE" in curves and "### CTDE MAPPO" in curves and "FULL OBS" not in curves
+    for method in ("ours_lite", "ctde_mappo"):
+        assert f"![training curves](training_curves_{method}.png)" in text
+        assert imread(out / f"training_curves_{method}.png").shape[0] > 100
+    from pursuit.reporting.media import logged_run_dirs
+
+    found = logged_run_dirs([tmp_path / "models"])
+    assert [d.name for d in found["ours_lite"]] == ["ours_lite_s0", "ours_lite_s1"]
+    # Without --curves the checkpoints' run dirs are looked for, and a synthetic eval has none.
+    write_report([tmp_path / "eval"], tmp_path / "r2", n_boot=50)
+    assert "## Training curves" not in (tmp_path / "r2" / "report.md").read_text()
+
+
 def test_the_verdict_says_who_won_from_the_paired_ci():
     def row(low, high):
         d = {"mean": (low + high) / 2, "ci_low": low, "ci_high": high, "pairs": 500, "per_run": []}

@@ -64,18 +64,36 @@ def episodes_section(
     return md
 
 
-def curves_section(runs, out_dir: Path, display_name) -> list[str]:
+def logged_run_dirs(paths) -> dict[str, list[Path]]:
+    """{method: training run dirs} under ``paths``: every folder holding a csv training log
+    (`csv/<baseline>_s<seed>/scalars/`, pursuit-train's run name), its method read off that name.
+    The report of record's curves come from the logs shipped beside the checkpoints (models/)."""
+    found: dict[str, list[Path]] = {}
+    for root in map(Path, paths):
+        for scalars in sorted(root.rglob("csv/*/scalars")):
+            run_dir, method = scalars.parent.parent.parent, scalars.parent.name.rsplit("_s", 1)[0]
+            if run_dir not in found.setdefault(method, []):
+                found[method].append(run_dir)
+    return found
+
+
+def curves_section(runs, out_dir: Path, display_name, logs=None) -> list[str]:
     """Plot success, collision and return against frames for the training runs behind the
-    evaluated checkpoints (curriculum stage changes marked); empty when there are none."""
+    evaluated checkpoints, or for those logged under ``logs`` (``logged_run_dirs``), one figure
+    per method with a line per run (curriculum stage changes marked); empty when there are none."""
     from pursuit.reporting.curves import CurvesError, plot_training_curves
 
-    dirs = training_run_dirs(runs)
+    dirs = training_run_dirs(runs) if logs is None else logged_run_dirs(logs)
+    dirs = {m: d for m, d in dirs.items() if d}
     if not dirs:
         return []
-    flat = [d for method in dirs for d in dirs[method]]
-    labels = [f"{display_name(method)} {d.name}" for method in dirs for d in dirs[method]]
-    try:
-        png = plot_training_curves(flat, out_dir / "training_curves.png", labels=labels)
-    except CurvesError as err:
-        return ["## Training curves", "", f"No training curves: {err}", ""]
-    return ["## Training curves", "", f"![training curves]({Path(png).relative_to(out_dir).as_posix()})", ""]
+    md = ["## Training curves", ""]
+    for method, run_dirs in dirs.items():
+        png = out_dir / f"training_curves_{method}.png"
+        try:
+            plot_training_curves(run_dirs, png, labels=[f"{display_name(method)} {d.name}" for d in run_dirs])
+        except CurvesError as err:
+            md += [f"{display_name(method)}: no training curves: {err}", ""]
+            continue
+        md += [f"### {display_name(method)}", "", f"![training curves]({png.name})", ""]
+    return md

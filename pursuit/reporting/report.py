@@ -151,10 +151,12 @@ class Report:
 
 def write_report(
     paths, out_dir, *, n_boot: int = 2000, ci: str = "stratified", tracker: str = "none",
-    episodes: dict | None = None,
+    episodes: dict | None = None, curves=None,
 ) -> Report:
     """`episodes`: None renders no episode; else keyword arguments of
-    `report_media.episodes_section` (e.g. {"map_name": "stage5"}) for one episode per method."""
+    `report_media.episodes_section` (e.g. {"map_name": "stage5"}) for one episode per method.
+    `curves`: folders whose csv training logs are plotted (e.g. ["models"]), in place of the runs
+    found from the evaluated checkpoints' paths (which exist only where they were trained)."""
     from pursuit.reporting import media as report_media
 
     out_dir = Path(out_dir)
@@ -213,7 +215,7 @@ def write_report(
         md += [f"## {title}", "", f"![{suite}]({plots[suite].name})", ""]
         md += zeroshot_table(by_method) if suite == "zeroshot" else sweep_table(by_method)
         md.append("")
-    md += report_media.curves_section(runs, out_dir, display_name)
+    md += report_media.curves_section(runs, out_dir, display_name, logs=curves)
     if episodes is not None:
         md += report_media.episodes_section(runs, out_dir, display_name, **episodes)
     md += ["## Runs", ""] + [
@@ -253,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-episodes", action="store_true", help="skip the rendered episode per method")
     parser.add_argument("--episode-map", default="stage5", help="map of the rendered episodes")
     parser.add_argument("--episode-steps", type=int, default=None, help="cap on a rendered episode's steps")
+    parser.add_argument("--curves", nargs="+", default=None, metavar="DIR",
+                        help="plot the csv training logs under DIR (e.g. models) instead of those of the "
+                             "evaluated checkpoints' run dirs")
     parser.add_argument(
         "--archive", default=None, metavar="DIR", help="also copy each run's episode tables to DIR/<run>"
     )
@@ -264,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> str:
         report = write_report(
-            args.runs, args.out, n_boot=args.n_boot, ci=args.ci, tracker=args.tracker, episodes=episodes
+            args.runs, args.out, n_boot=args.n_boot, ci=args.ci, tracker=args.tracker, episodes=episodes,
+            curves=args.curves,
         )
         archived = archive_runs(find_runs(args.runs), args.archive) if args.archive else []
         line = "\n".join([*report.verdicts,
