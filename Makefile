@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= outputs/demo
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo report test lint bench clean
 
 setup: $(STAMP)
 
@@ -38,7 +38,8 @@ demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-eval baseline=apf_pn suite=main episodes=100 seeds=[0] \
 		tracker.backend=csv hydra.run.dir=$(OUT)/eval/apf_pn
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval_train --out $(OUT)/report_train --episode-steps 600
-	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval --out $(OUT)/report --no-episodes
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report $(OUT)/eval --out $(OUT)/report --no-episodes \
+		> $(OUT)/verdicts.txt
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-render checkpoint=$(SHIPPED) map=stage5 seed=0 video=[gif] \
 		out=$(OUT)/render/ours_lite
 	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-render baseline=apf_pn map=stage5 seed=0 video=[gif] \
@@ -46,6 +47,15 @@ demo: $(STAMP)
 	$(VENV)/bin/pursuit-map preview stage5 --out $(OUT)/report/stage5.png
 	@echo "demo: training log in $(OUT)/train; reports in $(OUT)/report_train/report.md (3-minute run, Stage 1)"
 	@echo "      and $(OUT)/report/report.md (shipped OURS-LITE, GUIDANCE and APF+PN, Stage 5); episodes in $(OUT)/render"
+	@echo "demo: who won on the same 100 Stage-5 episodes (paired against GUIDANCE, 95 % CI):"
+	@grep '^main/nominal: ' $(OUT)/verdicts.txt | sed 's/^main\/nominal: /      /'
+
+# The report of record (docs/results.md), rebuilt from what the repository holds: the archived
+# episode tables (results/eval) and the training logs shipped beside the checkpoints (models/).
+RECORD ?= outputs/record
+report: $(STAMP)
+	OMP_NUM_THREADS=1 $(VENV)/bin/pursuit-report results/eval --curves models --ci hierarchical \
+		--no-episodes --out $(RECORD)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check pursuit tests benchmarks launch hydra_plugins

@@ -132,8 +132,8 @@ def ordering_table(rows: list[dict]) -> list[str]:
     """``ordering_rows`` as a Markdown table (empty when no ordering has both methods)."""
     if not rows:
         return []
-    lines = ["| the paper's ordering | setting | success difference (ours) | paper | ours | "
-             "collision difference | runs | spawns |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| the paper's ordering | setting | success difference, ours | the paper's | verdict | "
+             "collision difference, ours | runs | spawns |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         s = r["success"]
         cells = [f"{r['high']} > {r['low']}", r["setting"], _signed(s), f"{r['paper']:+.3f}",
