@@ -64,6 +64,9 @@ METHOD_NAMES = {
     "local_no_gate": "LOCAL-NO-GATE",
     "ctde_mappo": "CTDE MAPPO",
     **{name: b.display for name, b in SCRIPTED.items()},  # pursuit.baselines.registry
+    # EUCLIDEAN's prior: GUIDANCE on straight-line guidance, the row EUCLIDEAN is read against
+    # (`pursuit-eval baseline=guidance env.guidance=euclidean method=guidance_euclidean`)
+    "guidance_euclidean": "GUIDANCE (Euclidean)",
 }
 MAIN_COLUMNS = (
     ("success", "success"),
