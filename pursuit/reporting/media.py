@@ -91,7 +91,8 @@ def curves_section(runs, out_dir: Path, display_name, logs=None) -> list[str]:
     for method, run_dirs in dirs.items():
         png = out_dir / f"training_curves_{method}.png"
         try:
-            plot_training_curves(run_dirs, png, labels=[f"{display_name(method)} {d.name}" for d in run_dirs])
+            labels = [f"{display_name(method)} {d.name.removeprefix(method + '_')}" for d in run_dirs]
+            plot_training_curves(run_dirs, png, labels=labels)
         except CurvesError as err:
             md += [f"{display_name(method)}: no training curves: {err}", ""]
             continue
