@@ -152,6 +152,11 @@ def _finite_or_none(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
+def _check_ci(ci: str) -> None:
+    if ci not in ("stratified", "hierarchical"):
+        raise ValueError(f"ci must be 'stratified' or 'hierarchical', got {ci!r}")
+
+
 def summarise(
     table: EpisodeTable,
     *,
@@ -166,8 +171,7 @@ def summarise(
 
     `unit` names the column whose values are the "seeds" of the paper's mean ± std.
     """
-    if ci not in ("stratified", "hierarchical"):
-        raise ValueError(f"ci must be 'stratified' or 'hierarchical', got {ci!r}")
+    _check_ci(ci)
     if num_rows(table) == 0:
         raise EpisodeTableError("cannot summarise an empty episode table")
     units = np.unique(table[unit])
@@ -218,15 +222,14 @@ def summarise_by(table: EpisodeTable, key: str = "setting", **kwargs) -> dict[st
 
 def _keyed(table: EpisodeTable, metric: str) -> dict:
     """{(setting, seed, episode): metric}: an episode's spawn is named by these three (SPEC §9)."""
+    if metric not in RATE_METRICS + MEAN_METRICS:
+        raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
     return {(str(s), int(seed), int(ep)): float(v)
             for s, seed, ep, v in zip(table["setting"], table["seed"], table["episode"], table[metric])}
 
 
 def _matched(table: EpisodeTable, reference: EpisodeTable, metric: str):
     """(keys, a, b): the (setting, seed, episode) both tables hold, and each side's metric by key."""
-    if metric not in RATE_METRICS + MEAN_METRICS:
-        raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
-
     a, b = _keyed(table, metric), _keyed(reference, metric)
     keys = sorted(set(a) & set(b))
     if not keys:
@@ -237,12 +240,16 @@ def _matched(table: EpisodeTable, reference: EpisodeTable, metric: str):
 
 
 def _boot_means(diff: np.ndarray, seeds: np.ndarray, rng: np.random.Generator, n_boot: int) -> np.ndarray:
-    """[n_boot] bootstrap means of ``diff``, resampling pairs within each evaluation seed."""
+    """[n_boot] bootstrap means of ``diff``, resampling pairs within each evaluation seed. ``diff`` is
+    one value per pair, or [n_boot, pairs], one row per replicate (when the replicates also resample
+    something else, e.g. the training runs behind each pair's value)."""
+    rows = np.broadcast_to(diff, (n_boot, diff.shape[-1]))
     boot = np.zeros(n_boot)
     for s in np.unique(seeds):
         g = np.flatnonzero(seeds == s)
-        boot += diff[g[rng.integers(0, len(g), size=(n_boot, len(g)))]].sum(axis=1)
-    return boot / len(diff)
+        picks = g[rng.integers(0, len(g), size=(n_boot, len(g)))]
+        boot += np.take_along_axis(rows, picks, axis=1).sum(axis=1)
+    return boot / diff.shape[-1]
 
 
 def paired_difference(
@@ -296,8 +303,7 @@ def paired_over_runs(
     mean of the runs' differences. The CI resamples pairs within each run and evaluation seed;
     ``ci="hierarchical"`` also resamples the runs, which carries the spread between training runs
     into the interval (the honest choice once there are several)."""
-    if ci not in ("stratified", "hierarchical"):
-        raise ValueError(f"ci must be 'stratified' or 'hierarchical', got {ci!r}")
+    _check_ci(ci)
     if not tables:
         raise EpisodeTableError("paired_over_runs needs at least one run's table")
     rng = np.random.default_rng(rng_seed)
@@ -333,12 +339,9 @@ def paired_between_methods(
     for both methods and all their runs (so the pairing holds across them); ``ci="hierarchical"``
     also resamples each method's runs. ``paired_over_runs`` is the case of B = one reference
     (except that it resamples each run's pairs apart)."""
-    if ci not in ("stratified", "hierarchical"):
-        raise ValueError(f"ci must be 'stratified' or 'hierarchical', got {ci!r}")
+    _check_ci(ci)
     if not tables_a or not tables_b:
         raise EpisodeTableError("paired_between_methods needs at least one run's table on each side")
-    if metric not in RATE_METRICS + MEAN_METRICS:
-        raise ValueError(f"metric must be one of {RATE_METRICS + MEAN_METRICS}, got {metric!r}")
     keyed = [_keyed(t, metric) for t in [*tables_a, *tables_b]]
     keys = sorted(set.intersection(*(set(k) for k in keyed)))
     if not keys:
@@ -356,13 +359,7 @@ def paired_between_methods(
         return np.stack([np.bincount(p, minlength=n_runs) for p in picks]) / n_runs
 
     diff = run_weights(len(a)) @ a - run_weights(len(b)) @ b  # [n_boot, spawns], runs resampled
-    seeds = np.array([k[1] for k in keys])
-    boot = np.zeros(n_boot)
-    for s in np.unique(seeds):
-        g = np.flatnonzero(seeds == s)
-        picks = g[rng.integers(0, len(g), size=(n_boot, len(g)))]
-        boot += np.take_along_axis(diff, picks, axis=1).sum(axis=1)
-    boot /= len(keys)
+    boot = _boot_means(diff, np.array([k[1] for k in keys]), rng, n_boot)
     alpha = (1.0 - confidence) / 2.0
     low, high = np.quantile(boot, [alpha, 1.0 - alpha])
     return {"metric": metric, "mean": float(a.mean() - b.mean()), "ci_low": float(low),

@@ -24,10 +24,28 @@ def _signed(d: dict) -> str:
     return f"{d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]"
 
 
+def _per_setting(settings, groups, compare):
+    """(setting, {"success": ..., "collision": ...}) for each of ``settings`` that every table of
+    ``groups`` (lists of episode tables) holds, each metric as ``compare(*groups_at_setting, metric)``
+    gives it; a setting the tables cannot be paired on (other evaluation seeds) is left out."""
+    for setting in settings:
+        picked = [[metrics.select(t, t["setting"] == setting) for t in group] for group in groups]
+        if not all(metrics.num_rows(t) for group in picked for t in group):
+            continue
+        try:
+            yield setting, {m: compare(*picked, m) for m in ("success", "collision")}
+        except metrics.EpisodeTableError:  # evaluated on other seeds: nothing to pair
+            continue
+
+
 def paired_rows(results: dict, *, n_boot: int = 2000, ci: str = "stratified") -> list[dict]:
     """Each method minus GUIDANCE on the same spawns, per suite and setting (SPEC §9): success and
     collision as ``metrics.paired_over_runs`` gives them (the mean over the method's training runs,
     its CI, each run's own). Empty without GUIDANCE; a setting GUIDANCE lacks is left out."""
+
+    def against_reference(tables, reference, metric):
+        return metrics.paired_over_runs(tables, reference[0], metric, n_boot=n_boot, ci=ci)
+
     rows = []
     for suite, by_method in results.items():
         if PAIRED_REFERENCE not in by_method:
@@ -36,33 +54,28 @@ def paired_rows(results: dict, *, n_boot: int = 2000, ci: str = "stratified") ->
         for method in method_order(m for m in by_method if m != PAIRED_REFERENCE):
             entry = by_method[method]
             runs = _runs_of(entry)
-            for setting in entry["settings"]:
-                ref = metrics.select(reference, reference["setting"] == setting)
-                tables = [metrics.select(t, t["setting"] == setting) for t in runs]
-                if metrics.num_rows(ref) == 0 or not all(metrics.num_rows(t) for t in tables):
-                    continue
-                try:
-                    d = {m: metrics.paired_over_runs(tables, ref, m, n_boot=n_boot, ci=ci)
-                         for m in ("success", "collision")}
-                except metrics.EpisodeTableError:  # evaluated on other seeds: nothing to pair
-                    continue
+            for setting, d in _per_setting(entry["settings"], (runs, [reference]), against_reference):
                 rows.append({"suite": suite, "setting": setting, "method": display_name(method),
-                             "runs": len(tables), **d})
+                             "runs": len(runs), **d})
     return rows
+
+
+def _markdown(header: list[str], rows: list[list[str]]) -> list[str]:
+    """A Markdown table (empty when there are no rows)."""
+    if not rows:
+        return []
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
+            *("| " + " | ".join(cells) + " |" for cells in rows)]
 
 
 def paired_table(rows: list[dict]) -> list[str]:
     """``paired_rows`` as a Markdown table (empty when there is nothing to pair)."""
-    if not rows:
-        return []
-    lines = ["| suite | setting | method | success − GUIDANCE | collision − GUIDANCE | per run (success) | "
-             "runs | pairs |", "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        per_run = " / ".join(f"{x:+.3f}" for x in r["success"]["per_run"])
-        cells = [r["suite"], r["setting"], r["method"], _signed(r["success"]), _signed(r["collision"]),
-                 per_run, str(r["runs"]), str(r["success"]["pairs"])]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines
+    header = ["suite", "setting", "method", "success − GUIDANCE", "collision − GUIDANCE",
+              "per run (success)", "runs", "pairs"]
+    cells = [[r["suite"], r["setting"], r["method"], _signed(r["success"]), _signed(r["collision"]),
+              " / ".join(f"{x:+.3f}" for x in r["success"]["per_run"]), str(r["runs"]),
+              str(r["success"]["pairs"])] for r in rows]
+    return _markdown(header, cells)
 
 
 def paired_verdicts(rows: list[dict], suite: str = "main") -> list[str]:
@@ -71,12 +84,8 @@ def paired_verdicts(rows: list[dict], suite: str = "main") -> list[str]:
     out = []
     for r in (r for r in rows if r["suite"] == suite):
         d = r["success"]
-        if d["ci_low"] > 0:
-            word = f"{r['method']} beat GUIDANCE"
-        elif d["ci_high"] < 0:
-            word = f"GUIDANCE beat {r['method']}"
-        else:
-            word = f"{r['method']} and GUIDANCE could not be told apart"
+        word = {"holds": f"{r['method']} beat GUIDANCE", "reversed": f"GUIDANCE beat {r['method']}",
+                "not told apart": f"{r['method']} and GUIDANCE could not be told apart"}[ordering_verdict(d)]
         out.append(f"{suite}/{r['setting']}: {word} on the same {d['pairs']} spawns (success "
                    f"{_signed(d)}, collision {_signed(r['collision'])}; {r['runs']} run(s))")
     return out
@@ -101,22 +110,17 @@ def ordering_rows(results: dict, suite: str = "main", *, n_boot: int = 2000,
     """Each of the paper's orderings present in ``suite``: the higher method's success (and collision)
     minus the lower's on the same spawns, over both methods' training runs
     (``metrics.paired_between_methods``); the paper's own difference beside it."""
+
+    def between(tables_high, tables_low, metric):
+        return metrics.paired_between_methods(tables_high, tables_low, metric, n_boot=n_boot, ci=ci)
+
     by_method = results.get(suite, {})
     rows = []
     for high, low in PAPER_ORDERINGS:
         if high not in by_method or low not in by_method:
             continue
-        runs_h, runs_l = _runs_of(by_method[high]), _runs_of(by_method[low])
-        for setting in by_method[high]["settings"]:
-            th = [metrics.select(t, t["setting"] == setting) for t in runs_h]
-            tl = [metrics.select(t, t["setting"] == setting) for t in runs_l]
-            if not all(metrics.num_rows(t) for t in th + tl):
-                continue
-            try:
-                d = {m: metrics.paired_between_methods(th, tl, m, n_boot=n_boot, ci=ci)
-                     for m in ("success", "collision")}
-            except metrics.EpisodeTableError:  # evaluated on other seeds: nothing to pair
-                continue
+        groups = (_runs_of(by_method[high]), _runs_of(by_method[low]))
+        for setting, d in _per_setting(by_method[high]["settings"], groups, between):
             paper = PAPER_MAIN[display_name(high)]["success"][0] - PAPER_MAIN[display_name(low)]["success"][0]
             rows.append({"suite": suite, "setting": setting, "high": display_name(high),
                          "low": display_name(low), "paper": paper, **d})
@@ -130,13 +134,9 @@ def ordering_verdict(d: dict) -> str:
 
 def ordering_table(rows: list[dict]) -> list[str]:
     """``ordering_rows`` as a Markdown table (empty when no ordering has both methods)."""
-    if not rows:
-        return []
-    lines = ["| the paper's ordering | setting | success difference, ours | the paper's | verdict | "
-             "collision difference, ours | runs | spawns |", "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        s = r["success"]
-        cells = [f"{r['high']} > {r['low']}", r["setting"], _signed(s), f"{r['paper']:+.3f}",
-                 ordering_verdict(s), _signed(r["collision"]), "{} vs {}".format(*s["runs"]), str(s["pairs"])]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines
+    header = ["the paper's ordering", "setting", "success difference, ours", "the paper's", "verdict",
+              "collision difference, ours", "runs", "spawns"]
+    cells = [[f"{r['high']} > {r['low']}", r["setting"], _signed(r["success"]), f"{r['paper']:+.3f}",
+              ordering_verdict(r["success"]), _signed(r["collision"]),
+              "{} vs {}".format(*r["success"]["runs"]), str(r["success"]["pairs"])] for r in rows]
+    return _markdown(header, cells)
