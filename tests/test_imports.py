@@ -76,7 +76,8 @@ LAYERS = {
 # One module per command, named after it; nothing imports a command module.
 COMMANDS = {
     "pursuit-map": "pursuit.world.map", "pursuit-train": "pursuit.training.train",
-    "pursuit-export": "pursuit.training.export", "pursuit-eval": "pursuit.evaluation.eval",
+    "pursuit-export": "pursuit.training.export", "pursuit-release": "pursuit.training.release",
+    "pursuit-eval": "pursuit.evaluation.eval",
     "pursuit-report": "pursuit.reporting.report", "pursuit-render": "pursuit.reporting.render",
     "pursuit-sweep": "pursuit.reporting.sweep",
 }  # fmt: skip

@@ -47,3 +47,13 @@ def test_a_shipped_checkpoint_loads_and_evaluates(path):
     finally:
         env.close()
     assert out["steps"].shape == (3,) and (out["steps"] >= 1).all()
+
+
+@pytest.mark.parametrize("path", MODELS, ids=[p.parent.relative_to(MODELS_DIR).as_posix() for p in MODELS])
+def test_a_shipped_folder_agrees_with_its_checkpoint(path):
+    """config.yaml, climb.txt and eval_main_summary.json are those of this very checkpoint
+    (`pursuit-release` writes them; `check_release` is tested in tests/test_release.py)."""
+    from pursuit.training.release import check_release
+
+    assert (path.parent / "climb.txt").is_file() and (path.parent / "eval_main_summary.json").is_file()
+    assert check_release(path.parent) == []
