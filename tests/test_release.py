@@ -147,4 +147,4 @@ def test_the_cli_prints_what_it_wrote(run, tmp_path, capsys):
     out = tmp_path / "ours_lite_s0"
     assert main([f"run={train_dir}", f"out={out}", f"eval={evaluation}"]) == 0
     line = capsys.readouterr().out.strip()
-    assert line.startswith(f"pursuit-release: wrote {tmp_path / 'ours_lite_s0'}: last.pt") and "log series" in line
+    assert line.startswith(f"pursuit-release: wrote {out}: last.pt") and "log series" in line
