@@ -57,3 +57,8 @@ def test_a_shipped_folder_agrees_with_its_checkpoint(path):
 
     assert (path.parent / "climb.txt").is_file() and (path.parent / "eval_main_summary.json").is_file()
     assert check_release(path.parent) == []
+    from pursuit.training.climb import read_climb
+
+    climbed = read_climb(path.parent / "climb.txt")  # the report's climb table reads it
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    assert [p["stage"] for p in climbed["promotions"]] == [s for _, s in payload["curriculum"]["promotions"]]

@@ -148,3 +148,30 @@ def test_the_cli_prints_what_it_wrote(run, tmp_path, capsys):
     assert main([f"run={train_dir}", f"out={out}", f"eval={evaluation}"]) == 0
     line = capsys.readouterr().out.strip()
     assert line.startswith(f"pursuit-release: wrote {out}: last.pt") and "log series" in line
+
+
+def test_a_shipped_climb_reads_back_as_the_run_climbed_and_the_report_tables_it(run, tmp_path):
+    """read_climb on the climb.txt pursuit-release writes gives climb()'s figures to the printed
+    precision; pursuit-report --curves puts them in its climb table; a foreign file is one line."""
+    from pursuit.reporting.media import climb_section
+    from pursuit.reporting.tables import display_name, method_order
+    from pursuit.training.climb import ClimbError, read_climb
+
+    train_dir, evaluation = run
+    out = tmp_path / "models" / "ours_lite_s0"
+    release_run(train_dir, out, evaluation)
+    c, back = climb(train_dir), read_climb(out / "climb.txt")
+    assert back["stage"] == c["stage"] == 2 and abs(back["frames"] - c["frames"]) <= 5e3
+    assert len(back["promotions"]) == len(c["promotions"]) == 1
+    for p, q in zip(back["promotions"], c["promotions"], strict=True):
+        assert p["stage"] == q["stage"] and p["cause"] == q["cause"] == "frame budget"
+        assert abs(p["frames"] - q["frames"]) <= 5e3 and abs(p["minutes"] - q["minutes"]) <= 0.05
+    # Every line as written but the header's frames per second (from the unrounded figures).
+    written = (out / "climb.txt").read_text().splitlines()
+    assert format_climb(back, name=out.as_posix()).splitlines()[1:] == written[1:]
+    table = climb_section([tmp_path / "models"], display_name, method_order)
+    row = next(line for line in table if line.startswith("| ours_lite_s0 |"))
+    assert "by the budget" in row and f"{c['frames'] / 1e6:.2f} M in" in row
+    (out / "climb.txt").write_text("not a climb\n")
+    with pytest.raises(ClimbError, match="is not a climb"):
+        read_climb(out / "climb.txt")

@@ -98,3 +98,33 @@ def curves_section(runs, out_dir: Path, display_name, logs=None) -> list[str]:
             continue
         md += [f"### {display_name(method)}", "", f"![training curves]({png.name})", ""]
     return md
+
+
+def climb_section(paths, display_name, method_order) -> list[str]:
+    """The curriculum climb of every shipped run under ``paths`` (each folder's ``climb.txt``, as
+    `pursuit-release` writes it): minutes and frames to each stage and what promoted it; empty
+    when there is none."""
+    from pursuit.training.climb import read_climb
+
+    climbs: dict[str, list[tuple[str, dict]]] = {}
+    for root in map(Path, paths):
+        for txt in sorted(root.rglob("climb.txt")):
+            method = txt.parent.name.rsplit("_s", 1)[0]
+            climbs.setdefault(method, []).append((txt.parent.name, read_climb(txt)))
+    if not climbs:
+        return []
+    stages = sorted({p["stage"] for runs in climbs.values() for _, c in runs for p in c["promotions"]})
+    md = ["## Curriculum climbs", "",
+          "Wall minutes and frames at which each stage began, on one core; 'by the budget' where the "
+          "stage's frame budget, not the recent training success, promoted it.", "",
+          "| run | " + " | ".join(f"Stage {s}" for s in stages) + " | frames in |",
+          "|---|" + "---|" * (len(stages) + 1)]
+    for method in method_order(list(climbs)):
+        for name, c in climbs[method]:
+            at = {p["stage"]: p for p in c["promotions"]}
+            cells = [f"{at[s]['minutes']:.1f} min ({at[s]['frames'] / 1e6:.2f} M)"
+                     + (", by the budget" if at[s]["cause"] == "frame budget" else "") if s in at else "–"
+                     for s in stages]
+            md.append(f"| {name} | " + " | ".join(cells)
+                      + f" | {c['frames'] / 1e6:.2f} M in {c['seconds'] / 60:.1f} min |")
+    return md + [""]

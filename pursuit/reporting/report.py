@@ -45,6 +45,7 @@ from pursuit.reporting.tables import (
     failure_table,
     main_table,
     marl_eval_json,
+    method_order,
     plot_sweep,
     sweep_series,
     sweep_table,
@@ -215,6 +216,8 @@ def write_report(
         md += [f"## {title}", "", f"![{suite}]({plots[suite].name})", ""]
         md += zeroshot_table(by_method) if suite == "zeroshot" else sweep_table(by_method)
         md.append("")
+    if curves is not None:
+        md += report_media.climb_section(curves, display_name, method_order)
     md += report_media.curves_section(runs, out_dir, display_name, logs=curves)
     if episodes is not None:
         md += report_media.episodes_section(runs, out_dir, display_name, **episodes)
@@ -257,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episode-steps", type=int, default=None, help="cap on a rendered episode's steps")
     parser.add_argument("--curves", nargs="+", default=None, metavar="DIR",
                         help="plot the csv training logs under DIR (e.g. models) instead of those of the "
-                             "evaluated checkpoints' run dirs")
+                             "evaluated checkpoints' run dirs, and table the climb.txt files under DIR")
     parser.add_argument(
         "--archive", default=None, metavar="DIR", help="also copy each run's episode tables to DIR/<run>"
     )

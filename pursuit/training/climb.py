@@ -10,6 +10,7 @@ minutes on one core; moonshot 30 minutes.
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 
 from pursuit.errors import PursuitError
@@ -115,3 +116,28 @@ def format_climb(c: dict, name: str | None = None) -> str:
                  f"target <= {TARGET_MIN:.0f} min: {'met' if met else 'NOT met'}"
                  f"{'; moonshot <= 30 min: met' if met and at5['minutes'] <= MOONSHOT_MIN else ''}")
     return "\n".join(lines) + "\n"
+
+
+_HEAD = re.compile(r"^(?P<name>.+?): stage (?P<stage>\d) after (?P<frames>[\d.]+) M frames, "
+                   r"(?P<minutes>[\d.]+|nan) min")
+_STAGE = re.compile(r"^  stage (?P<stage>\d): (?P<frames>[\d.]+) M frames, (?P<minutes>[\d.]+|nan) min, "
+                    r"by (?P<cause>.+)$")
+
+
+def read_climb(path: str | Path) -> dict:
+    """A ``climb.txt`` (`format_climb`'s lines, as shipped beside a checkpoint) back as `climb`'s
+    dict, to the printed precision (frames to 10 k, minutes to 0.1): the shipped folders whose
+    training log was not kept hold their climb only there."""
+    lines = Path(path).read_text().splitlines()
+    head = _HEAD.match(lines[0]) if lines else None
+    if head is None:
+        raise ClimbError(f"{path} is not a climb (its first line should read 'NAME: stage S after F M "
+                         f"frames, M min ...'); write it with pursuit-release or benchmarks/curriculum.py")
+    promotions = []
+    for line in lines[1:]:
+        m = _STAGE.match(line)
+        if m:
+            promotions.append({"stage": int(m["stage"]), "frames": round(float(m["frames"]) * 1e6),
+                               "minutes": float(m["minutes"]), "cause": m["cause"]})
+    return {"run": head["name"], "promotions": promotions, "stage": int(head["stage"]),
+            "frames": round(float(head["frames"]) * 1e6), "seconds": float(head["minutes"]) * 60}
