@@ -194,7 +194,7 @@ def plot_sweep(suite: str, series: dict, label: str):
     # as an error bar, side by side (no line: nothing lies between two behaviours).
     by_name = any(np.isnan(x) for s in series["success"].values() for x in s["x"])
     names = list(dict.fromkeys(n for s in series["success"].values() for n in s.get("label", [])))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11.5, 3.8), sharex=True)
     nan = lambda v: np.array([np.nan if x is None else x for x in v], float)  # noqa: E731
     for ax, metric in zip(axes, ("success", "collision")):
         n_methods = len(series[metric])
@@ -222,8 +222,9 @@ def plot_sweep(suite: str, series: dict, label: str):
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
         ax.set_title(f"{suite}: {metric}")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    # One legend beside both panels: inside a panel, eight methods' legend hides their lines.
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="center right", fontsize=8)
+    fig.tight_layout(rect=(0, 0, 0.86, 1))
     return fig
 
 
