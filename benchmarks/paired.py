@@ -20,21 +20,22 @@ from pathlib import Path
 from pursuit.cli_args import one_line_errors
 from pursuit.errors import PursuitError
 from pursuit.evaluation import metrics
+from pursuit.reporting.report import setting_tables
 
 
 def episode_tables(path: str) -> list:
-    """The episode tables of one argument: a table, an eval folder's `episodes.csv`, or an archived
-    folder's per-setting tables."""
+    """The episode tables of one argument: a table, or a pursuit-eval folder's per-setting tables
+    as the report reads them (`setting_tables`, fresh or archived), or its `episodes.csv`."""
     p = Path(path)
     if not p.is_dir():
         return [metrics.read_csv(p)]
+    per_setting = list(setting_tables(p).values()) if (p / "eval_meta.json").is_file() else []
+    if per_setting:
+        return per_setting
     if (p / "episodes.csv").is_file():
         return [metrics.read_csv(p / "episodes.csv")]
-    per_setting = sorted(p.glob("settings/*/episodes.csv"))
-    if not per_setting:
-        raise PursuitError(f"{p} holds no episodes.csv nor settings/*/episodes.csv; pass a "
-                           f"pursuit-eval output folder or an episode table")
-    return [metrics.read_csv(f) for f in per_setting]
+    raise PursuitError(f"{p} holds no episodes.csv nor settings/*/episodes.csv; pass a "
+                       f"pursuit-eval output folder or an episode table")
 
 
 def report(args) -> str:

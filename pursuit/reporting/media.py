@@ -64,6 +64,12 @@ def episodes_section(
     return md
 
 
+def method_of_run(name: str) -> str:
+    """The method of a pursuit-train run name, ``<baseline>_s<seed>`` (conf/config.yaml's
+    ``logger.name``, the folder names of models/)."""
+    return name.rsplit("_s", 1)[0]
+
+
 def logged_run_dirs(paths) -> dict[str, list[Path]]:
     """{method: training run dirs} under ``paths``: every folder holding a csv training log
     (`csv/<baseline>_s<seed>/scalars/`, pursuit-train's run name), its method read off that name.
@@ -71,7 +77,7 @@ def logged_run_dirs(paths) -> dict[str, list[Path]]:
     found: dict[str, list[Path]] = {}
     for root in map(Path, paths):
         for scalars in sorted(root.rglob("csv/*/scalars")):
-            run_dir, method = scalars.parent.parent.parent, scalars.parent.name.rsplit("_s", 1)[0]
+            run_dir, method = scalars.parent.parent.parent, method_of_run(scalars.parent.name)
             if run_dir not in found.setdefault(method, []):
                 found[method].append(run_dir)
     return found
@@ -109,7 +115,7 @@ def climb_section(paths, display_name, method_order) -> list[str]:
     climbs: dict[str, list[tuple[str, dict]]] = {}
     for root in map(Path, paths):
         for txt in sorted(root.rglob("climb.txt")):
-            method = txt.parent.name.rsplit("_s", 1)[0]
+            method = method_of_run(txt.parent.name)
             climbs.setdefault(method, []).append((txt.parent.name, read_climb(txt)))
     if not climbs:
         return []

@@ -64,6 +64,20 @@ class Run:
     tables: dict[str, metrics.EpisodeTable] = field(default_factory=dict)  # complete settings only
 
 
+def setting_tables(run_dir: Path, meta: dict | None = None) -> dict:
+    """{setting: episode table} of one pursuit-eval folder (fresh or archived): the settings its
+    ``eval_meta.json`` names, each read from ``settings/<name>/episodes.csv`` where it was written."""
+    run_dir = Path(run_dir)
+    if meta is None:
+        meta = json.loads((run_dir / "eval_meta.json").read_text())
+    tables = {}
+    for name in meta["settings"]:
+        table_file = run_dir / "settings" / name / "episodes.csv"
+        if table_file.is_file():
+            tables[name] = metrics.read_csv(table_file)
+    return tables
+
+
 def find_runs(paths) -> list[Run]:
     runs = []
     for root in map(Path, paths):
@@ -71,10 +85,7 @@ def find_runs(paths) -> list[Run]:
             raise ReportError(f"{root} does not exist; pass evaluation run dirs or a multirun dir")
         for meta_file in sorted(root.rglob("eval_meta.json")):
             run = Run(meta_file.parent, json.loads(meta_file.read_text()))
-            for name in run.meta["settings"]:
-                table_file = run.path / "settings" / name / "episodes.csv"
-                if table_file.is_file():
-                    run.tables[name] = metrics.read_csv(table_file)
+            run.tables = setting_tables(run.path, run.meta)
             if run.tables:
                 runs.append(run)
     if not runs:
