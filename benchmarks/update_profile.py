@@ -15,6 +15,9 @@ defaults (Adam and `clip_grad_norm_` loop over the parameters one tensor at a ti
 `foreach` kernels default on only for GPUs), Adam `foreach=True`, Adam `fused=True`, and Adam
 `foreach=True` with `clip_grad_norm_(foreach=True)`.
 
+`--compare tanh` times the networks' tanh: `torch.tanh` (`model.fast_tanh=false`) against
+`2 * sigmoid(2x) - 1` (`model.fast_tanh=true`, the default since 2026-12-24).
+
 Then prints torch.profiler's top operators of the default variant, by self CPU time. No target:
 the figures tell which change of issue 16's list would pay.
 """
@@ -27,17 +30,20 @@ import time
 
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
 from pursuit.training.builders import one_collected_batch
 from pursuit.training.train import CONF_DIR, LOSS_KEYS, train_keys_of
 
-# name -> (loss functional, Adam keywords, clip_grad_norm_ foreach)
+# name -> (loss functional, Adam keywords, clip_grad_norm_ foreach, config overrides)
 VARIANTS = {
-    "functional": {"functional=True": (True, {}, None), "functional=False": (False, {}, None)},
-    "optim": {"defaults": (True, {}, None), "adam foreach": (True, {"foreach": True}, None),
-              "adam fused": (True, {"fused": True}, None),
-              "adam+clip foreach": (True, {"foreach": True}, True)},
+    "functional": {"functional=True": (True, {}, None, []), "functional=False": (False, {}, None, [])},
+    "optim": {"defaults": (True, {}, None, []), "adam foreach": (True, {"foreach": True}, None, []),
+              "adam fused": (True, {"fused": True}, None, []),
+              "adam+clip foreach": (True, {"foreach": True}, True, [])},
+    "tanh": {"torch.tanh": (True, {}, None, ["model.fast_tanh=false"]),
+             "fast tanh": (True, {}, None, ["model.fast_tanh=true"])},
 }
 
 
@@ -67,8 +73,9 @@ def main() -> None:
         cfg = compose("config", overrides=[f"baseline={args.baseline}", "logger=none", *args.overrides])
     frames = cfg.train.num_envs * cfg.train.rollout_steps
     variants = {}
-    for name, (functional, adam, clip_foreach) in VARIANTS[args.compare].items():
-        _, _, loss, data = one_collected_batch(cfg, functional)
+    for name, (functional, adam, clip_foreach, overrides) in VARIANTS[args.compare].items():
+        _, _, loss, data = one_collected_batch(OmegaConf.merge(cfg, OmegaConf.from_dotlist(overrides)),
+                                               functional)
         buffer = ReplayBuffer(storage=LazyTensorStorage(frames), sampler=SamplerWithoutReplacement(),
                               batch_size=cfg.train.minibatch_size)
         buffer.extend(data.select(*train_keys_of(loss), strict=False).reshape(-1))

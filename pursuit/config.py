@@ -84,6 +84,9 @@ class ModelConfig:
     actor_cells: list[int] = field(default_factory=lambda: [128, 128])
     critic_cells: list[int] = field(default_factory=lambda: [128, 128])
     activation: str = "tanh"  # tanh | relu | elu
+    # tanh as 2*sigmoid(2x) - 1 (pursuit.training.activations): the same function within 2.4e-7,
+    # ~2x faster on a CPU. false: torch.tanh, what checkpoints before 2026-12-24 ran.
+    fast_tanh: bool = True
     init_std: float = 1.0  # actor's Normal std (before the tanh) at initialisation
     # Residual actor: add the guidance-following command (models.GuidancePrior) to the loc.
     guidance_prior: bool = False

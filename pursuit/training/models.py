@@ -25,8 +25,17 @@ from torchrl.modules import MLP, GRUModule, IndependentNormal, MultiAgentMLP, Pr
 from pursuit import choices
 from pursuit.baselines.guidance import GuidancePrior  # noqa: F401  (the residual actor's prior)
 from pursuit.env.keys import ACTION, FEATURES, HIDDEN, LOC, OBS, RESIDUAL, SCALE, STATE, VALUE  # noqa: F401 (re-exported)
+from pursuit.training.activations import FastTanh
 
 ACTIVATIONS = choices.ACTIVATIONS
+
+
+def activation_class(model_cfg) -> type[nn.Module]:
+    """``model.activation``'s module; tanh is ``FastTanh`` under ``model.fast_tanh`` (the same
+    function, cheaper on a CPU: pursuit.training.activations)."""
+    if model_cfg.activation == "tanh" and model_cfg.get("fast_tanh", False):
+        return FastTanh
+    return ACTIVATIONS[model_cfg.activation]
 
 
 class AgentsGRU(TensorDictModuleBase):
@@ -175,7 +184,7 @@ def make_actor(model_cfg, obs_dim: int, n_agents: int, action_spec, device="cpu"
     a Normal around the command plus a bounded residual) or ``pre_tanh`` (the prior's offset added
     to a TanhNormal's loc)."""
     action_dim = action_spec[ACTION].shape[-1]
-    activation = ACTIVATIONS[model_cfg.activation]
+    activation = activation_class(model_cfg)
     residual = prior is not None and model_cfg.prior_form == "action"
     if model_cfg.name == "gru":
         head_inputs, head_key = model_cfg.gru_hidden, FEATURES
@@ -237,7 +246,7 @@ def make_critic(model_cfg, critic: str, obs_dim: int, state_dim: int, n_agents: 
     (the per-agent CGCA rewards need per-agent values). The earlier form, the state plus each
     agent's one-hot index run once per agent, put four rows per frame through the critic for the
     same values; it is gone (issue 16)."""
-    activation = ACTIVATIONS[model_cfg.activation]
+    activation = activation_class(model_cfg)
     if critic == "centralised":
         mlp = MLP(in_features=state_dim, out_features=n_agents, num_cells=list(model_cfg.critic_cells),
                   activation_class=activation, device=device)
