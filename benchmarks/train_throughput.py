@@ -1,6 +1,7 @@
 """Training throughput: pursuit's full loop next to torchrl's multi-agent PPO recipe on VMAS, like for like.
 
     .venv/bin/python benchmarks/train_throughput.py [--iterations 3] [--rounds 3] [--threads 1] [--compile]
+        [overrides of ours ...]   # e.g. model.fast_tanh=false: torch.tanh, as before 2026-12-24
 
 Ours: `pursuit.training.train.train` (collect with PursuitEnv + transforms, multi-agent GAE, PPO epochs,
 logging, curriculum) at the given batch settings. Reference: the loop of torchrl's
@@ -50,7 +51,7 @@ def ours(args, baseline: str) -> float:
         f"train.total_frames={(args.iterations + 1) * frames_per_batch}", "train.checkpoint_every=0",
         "train.progress=false", f"train.threads={args.threads}",
         f"model.actor_cells=[{args.cells},{args.cells}]", f"model.critic_cells=[{args.cells},{args.cells}]",
-        "train.curriculum.start_stage=1", "train.curriculum.final_stage=1",
+        "train.curriculum.start_stage=1", "train.curriculum.final_stage=1", *args.overrides,
     ]
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
         cfg = compose("config", overrides=overrides)
@@ -158,12 +159,15 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=defaults.train.threads)
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of the four loops")
     parser.add_argument("--compile", action="store_true", help="train.compile=true for ours")
+    parser.add_argument("overrides", nargs="*",
+                        help="pursuit-train overrides for ours, e.g. model.fast_tanh=false (torch.tanh)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"settings: {args.num_envs} sub-envs x {args.rollout_steps} steps = "
           f"{args.num_envs * args.rollout_steps} frames/batch, {args.epochs} epochs, "
           f"minibatch {args.minibatch}, "
-          f"{args.cells}x2 MLPs, device {args.device}, {args.threads} thread(s)", flush=True)
+          f"{args.cells}x2 MLPs, device {args.device}, {args.threads} thread(s); ours with "
+          f"{args.overrides or 'the defaults'}", flush=True)
     # Rounds alternate the loops, so a change in the machine's load hits them alike; the summary
     # is each round's ratio and their median.
     pairs = [
@@ -185,7 +189,8 @@ def main() -> None:
     for ref_name, _, our_name, _ in pairs:
         ratios = [m / f for m, f in zip(rates[our_name], rates[ref_name])]
         print(f"ratio {our_name} / {ref_name}: {' / '.join(f'{x:.2f}' for x in ratios)}, "
-              f"median of {len(ratios)} round(s) {statistics.median(ratios):.2f}  (target >= 1.0)")
+              f"median of {len(ratios)} round(s) {statistics.median(ratios):.2f}  (SPEC target >= 1.0; "
+              f"the throughput issue's >= 1.5)")
     rss_gib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     print(f"peak resident memory of this process: {rss_gib:.2f} GiB  (target <= 4 GiB)")
     sys.stdout.flush()

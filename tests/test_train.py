@@ -262,9 +262,10 @@ def test_a_resume_refuses_what_it_cannot_apply(monkeypatch, capsys, tmp_path, ov
     assert run_main(monkeypatch, *args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"trained with {key}=" in err[0] and "cannot change" in err[0], err
-    # ... and the overrides a resume applies still run.
+    # ... and the overrides a resume applies still run (the tanh's kernel among them: same function).
     assert run_main(monkeypatch, *TINY, *base, "train.total_frames=512", "train.lr=1e-3",
-                    f"train.resume={ckpt}", f"hydra.run.dir={tmp_path / 'applied'}") == 0
+                    "model.fast_tanh=false", f"train.resume={ckpt}",
+                    f"hydra.run.dir={tmp_path / 'applied'}") == 0
 
 
 def test_an_lr_given_with_resume_takes_effect(tmp_path):

@@ -143,6 +143,10 @@ def check_compatible(payload: dict, current: dict, path: str | Path = "checkpoin
 FIXED_ON_RESUME = ("seed", "baseline", "env", "model", "algorithm.name", "algorithm.critic",
                    "algorithm.value_norm", "train.num_envs", "train.rollout_steps",
                    "train.curriculum.start_stage", "train.curriculum.visibility_gate")
+# Keys under FIXED_ON_RESUME that a resume may change: they change no function the run computes,
+# only its rounding (model.fast_tanh: a checkpoint from before the key reads false, and a resume
+# with today's default continues it with the fast tanh).
+CHANGEABLE_ON_RESUME = ("model.fast_tanh",)
 
 
 def resume_conflict(stored, current, path: str | Path = "checkpoint") -> None:
@@ -161,7 +165,7 @@ def resume_conflict(stored, current, path: str | Path = "checkpoint") -> None:
     for fixed in FIXED_ON_RESUME:
         before = dict(leaves(stored, fixed))
         for key, now in leaves(current, fixed):
-            if key in before and before[key] != now:
+            if key in before and before[key] != now and key not in CHANGEABLE_ON_RESUME:
                 raise CheckpointError(
                     f"checkpoint {path} was trained with {key}={before[key]!r} and a resume cannot change "
                     f"it to {now!r}; drop that override, or start a fresh run in another hydra.run.dir"
