@@ -14,7 +14,10 @@ Two pairs, like for like, each timed in alternating rounds in one process: our I
 (``--ippo-baseline``, default ours_lite) against the recipe's IPPO flavour (``centralised=False``,
 ``IPPOLoss``, a per-agent critic), and our MAPPO baseline (``--mappo-baseline``, ctde_mappo: one
 critic pass per frame over the state) against the recipe's MAPPO (its centralised critic). Target:
-both median ratios >= 1.0 at the defaults, one thread; <= 4 GiB resident. Needs the `bench` extra
+both median ratios >= 1.0 at the defaults, one thread (the throughput issue asks 1.5); <= 4 GiB
+resident. Also printed: the matrix products of one minibatch step of each loop (GFLOP, forward
+and backward, torch.profiler's count), since the update runs them near the core's peak
+(benchmarks/update_limit.py) and how much more of them ours does bounds the ratio. Needs the `bench` extra
 (vmas).
 """
 
@@ -41,9 +44,32 @@ from torchrl.objectives import IPPOLoss, MAPPOLoss, ValueEstimators
 from pursuit.training.train import CONF_DIR, train
 
 
-def ours(args, baseline: str) -> float:
+def step_gflop(loss_module, minibatch) -> float:
+    """GFLOP of the matrix products of one PPO minibatch step, forward and backward, as
+    torch.profiler counts them (``with_flops``: mm, addmm, bmm): the arithmetic a loop cannot do
+    without. (torch's FlopCounterMode would be the direct tool, but its module tracker tests
+    tensordict modules for truth, which tensordict refuses.)"""
+    torch.manual_seed(0)
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU], with_flops=True) as prof:
+        vals = loss_module(minibatch)
+        (vals["loss_objective"] + vals["loss_critic"] + vals["loss_entropy"]).backward()
+    loss_module.zero_grad()
+    return sum(e.flops for e in prof.events() if e.name in ("aten::mm", "aten::addmm", "aten::bmm")) / 1e9
+
+
+def ours_gflop(args, baseline: str) -> float:
+    """``step_gflop`` of our loop's loss on a minibatch of one batch collected as pursuit-train does."""
+    from pursuit.training.builders import one_collected_batch
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
+        cfg = compose("config", overrides=our_overrides(args, baseline))
+    _, _, loss, data = one_collected_batch(cfg)
+    return step_gflop(loss, data.reshape(-1)[: args.minibatch])
+
+
+def our_overrides(args, baseline: str) -> list[str]:
     frames_per_batch = args.num_envs * args.rollout_steps
-    overrides = [
+    return [
         f"baseline={baseline}", f"train.compile={args.compile}", "logger=csv", f"device={args.device}",
         f"env.map={args.map}",
         f"train.num_envs={args.num_envs}", f"train.rollout_steps={args.rollout_steps}",
@@ -53,8 +79,11 @@ def ours(args, baseline: str) -> float:
         f"model.actor_cells=[{args.cells},{args.cells}]", f"model.critic_cells=[{args.cells},{args.cells}]",
         "train.curriculum.start_stage=1", "train.curriculum.final_stage=1", *args.overrides,
     ]
+
+
+def ours(args, baseline: str) -> float:
     with initialize_config_dir(config_dir=CONF_DIR, version_base=None):
-        cfg = compose("config", overrides=overrides)
+        cfg = compose("config", overrides=our_overrides(args, baseline))
     with tempfile.TemporaryDirectory() as out:
         train(cfg, out)
         scalars = next(Path(out).glob("csv/*/scalars"))
@@ -138,7 +167,8 @@ def reference(args, centralised: bool = True) -> float:
         start = now
     collector.shutdown()
     rates = rates[1:]
-    split = {"collect_s": sum(collect_s[1:]) / len(rates), "update_s": sum(update_s[1:]) / len(rates)}
+    split = {"collect_s": sum(collect_s[1:]) / len(rates), "update_s": sum(update_s[1:]) / len(rates),
+             "gflop": step_gflop(loss_module, buffer.sample())}  # after the timing
     return len(rates) / sum(1.0 / r for r in rates), split
 
 
@@ -179,13 +209,23 @@ def main() -> None:
     loops = {name: loop for ref_name, ref, our_name, our in pairs
              for name, loop in ((ref_name, ref), (our_name, our))}
     rates = {name: [] for name in loops}
+    recipe_gflop = {}
     for r in range(args.rounds):
         for name, loop in loops.items():
             torch.set_num_threads(args.threads)
             rate, split = loop()
             rates[name].append(rate)
+            if "gflop" in split:
+                recipe_gflop[name] = split["gflop"]
             print(f"round {r + 1}: {name}: {rate:8.0f} frames/s  (collect {split['collect_s']:.2f} s + "
                   f"update {split['update_s']:.2f} s per batch)", flush=True)
+    # The arithmetic each loop cannot avoid: how much more of it ours does bounds the ratio when
+    # both updates run their products near the core's peak (benchmarks/update_limit.py).
+    gflop = {f"pursuit-train {b}": ours_gflop(args, b) for b in (args.ippo_baseline, args.mappo_baseline)}
+    for ref_name, _, our_name, _ in pairs:
+        print(f"matrix products per minibatch step, forward and backward: {our_name} {gflop[our_name]:.3f} "
+              f"GFLOP, {ref_name} {recipe_gflop[ref_name]:.3f} GFLOP "
+              f"({gflop[our_name] / recipe_gflop[ref_name]:.2f}x)")
     for ref_name, _, our_name, _ in pairs:
         ratios = [m / f for m, f in zip(rates[our_name], rates[ref_name])]
         print(f"ratio {our_name} / {ref_name}: {' / '.join(f'{x:.2f}' for x in ratios)}, "
