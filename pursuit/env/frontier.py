@@ -11,7 +11,7 @@ import math
 
 import torch
 
-from pursuit.env.tables import MapTables
+from pursuit.env.tables import MapTables, rows_at
 
 
 def or_reduce(x: torch.Tensor, dim: int) -> torch.Tensor:
@@ -50,7 +50,7 @@ def own_coverage_gain(tables: MapTables, explored: torch.Tensor, ratio: torch.Te
 def goals_due(tables: MapTables, pos, alive, goal_cell, step, *, period: int, reach: float) -> torch.Tensor:
     """Sub-envs [E] whose frontier goals are reassigned now: every ``period`` steps, or when an
     alive pursuer has come within ``reach`` metres of its goal."""
-    goal = tables.goal_points[goal_cell]
+    goal = rows_at(tables.goal_points, goal_cell)
     reached = (((pos - goal).norm(dim=-1) < reach) & alive).any(-1)
     return reached | (step % period == 0)
 
@@ -67,7 +67,8 @@ def assign_goals(
     """Frontier goal cells [n, N] (indices into ``tables.goal_points``) for the given sub-envs:
     the goals of :func:`pick_goals`, handed out by :func:`match_goals`."""
     goals = pick_goals(tables, pos, alive, explored, min_angle=min_angle, spread_cap=spread_cap)
-    dist = (tables.goal_points[goals].unsqueeze(-3) - pos.unsqueeze(-2)).norm(dim=-1)  # [n, pursuer, slot]
+    # [n, pursuer, slot]
+    dist = (rows_at(tables.goal_points, goals).unsqueeze(-3) - pos.unsqueeze(-2)).norm(dim=-1)
     return match_goals(dist, goals, alive)
 
 

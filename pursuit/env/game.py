@@ -21,7 +21,7 @@ from pursuit.env.phase_timer import PhaseTimer
 from pursuit.env.reward import CONTRIB_RANGE, capture_quality, largest_angular_gap, pursuit_reward
 from pursuit.env.spawn_tables import start_tables, team_formation
 from pursuit.env.state import GameState
-from pursuit.env.tables import MapTables
+from pursuit.env.tables import MapTables, rows_at
 
 NEVER_SEEN = 1 << 30  # since_seen of a pursuer that has no sighting yet
 SPAWN_TRIES = 32  # evader spawn candidates drawn per sub-env (batched rejection sampling)
@@ -190,7 +190,7 @@ class Game:
     def goal(self, state: GameState) -> torch.Tensor:
         """World goal [E, N, 3]: own last sighting while tracking, else the frontier goal (SPEC §5).
         Under a closed training gate every pursuer searches, as if it had never seen the evader."""
-        frontier_goal = self.tables.goal_points[state.goal_cell]
+        frontier_goal = rows_at(self.tables.goal_points, state.goal_cell)
         tracking = tracking_mode(state, self.cfg.memory_horizon)
         closed = self.gate_closed(state)
         if closed is not None:

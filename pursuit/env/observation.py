@@ -45,16 +45,20 @@ def _teammates(state: GameState) -> torch.Tensor:
     n = pos.shape[-2]
     k = torch.arange(n - 1, device=pos.device)
     others = k + (k >= torch.arange(n, device=pos.device).unsqueeze(-1))  # [N, N-1]: every j != i
-    dp = pos[:, others] - pos.unsqueeze(-2)  # [E, N, N-1, 3]
-    dv = vel[:, others] - vel.unsqueeze(-2)
+    e = pos.shape[0]
+
+    def mates(x):  # x[:, others], by index_select (the same values, faster on the CPU)
+        return x.index_select(1, others.reshape(-1)).view(e, n, n - 1, *x.shape[2:])
+
+    dp = mates(pos) - pos.unsqueeze(-2)  # [E, N, N-1, 3]
+    dv = mates(vel) - vel.unsqueeze(-2)
     dist = dp.norm(dim=-1, keepdim=True)
-    mate_alive = alive[:, others].unsqueeze(-1)
+    mate_alive = mates(alive).unsqueeze(-1)
     c, s = torch.cos(yaw)[..., None, None], torch.sin(yaw)[..., None, None]
     body = _to_body(torch.stack((dp / POS_SCALE, dv / VEL_SCALE), -2), c, s).flatten(-2)  # [E, N, N-1, 6]
     feats = torch.cat((body, dist / POS_SCALE, mate_alive.to(dist.dtype)), -1)
     order = torch.argsort((dist + (~mate_alive).to(dist.dtype) * 1e6).squeeze(-1), dim=-1, stable=True)
     # Rows of 8 picked by flat index: index_select of contiguous rows beats a gather on the CPU.
-    e = pos.shape[0]
     rows = (torch.arange(e * n, device=pos.device) * (n - 1)).view(e, n, 1) + order
     return feats.reshape(-1, feats.shape[-1]).index_select(0, rows.reshape(-1)).view(e, n, -1)
 

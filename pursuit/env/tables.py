@@ -79,7 +79,7 @@ class MapTables:
     def blocked(self, points: torch.Tensor) -> torch.Tensor:
         """True where a point is in an occupied voxel or outside the world."""
         flat, inside = self.flat_voxel(points)
-        return ~inside | self.occupancy_flat[flat]
+        return ~inside | rows_at(self.occupancy_flat, flat)
 
     def voxel_centre(self, idx: torch.Tensor) -> torch.Tensor:
         return (idx.to(torch.float32) + 0.5) * self.voxel_size
@@ -101,7 +101,7 @@ class MapTables:
         per_axis = torch.stack((local, torch.zeros_like(local), s - local), -1).square()  # [..., 3, 3]
         # d2[..., k] for the 27 offsets (dx, dy, dz) in lexicographic order: sum of the axis terms.
         d2 = per_axis.flatten(-2) @ self._box_select  # [..., 27]
-        bits = self.neighbour_bits[flat]
+        bits = rows_at(self.neighbour_bits, flat)
         occupied = (bits.unsqueeze(-1) >> torch.arange(27, device=bits.device)) & 1
         d2 = torch.where(occupied.bool(), d2, torch.full_like(d2, s * s))
         return torch.where(inside, d2.amin(-1).sqrt(), torch.zeros_like(d2[..., 0]))
@@ -163,23 +163,26 @@ class MapTables:
         bits = (torch.arange(256).unsqueeze(-1) >> torch.arange(8)) & 1  # [256, 8]
         weight = fc @ bits.double().T / max(self.free_total, 1.0)  # [n_bytes, 256]
         self.byte_weight = weight.to(torch.float32).reshape(-1).to(self.device)
-        self._byte_offset = (torch.arange(n_bytes) * 256).to(self.device)
+        self._byte_offset = (torch.arange(n_bytes, dtype=torch.int32) * 256).to(self.device)
 
     def push_at(self, points: torch.Tensor) -> torch.Tensor:
         """Obstacle repulsion [..., 3] at world points (the field of the voxel holding each point)."""
         flat, _ = self.flat_voxel(points)
-        return self.evader_push[flat]
+        return rows_at(self.evader_push, flat)
 
     def cover_words(self, points: torch.Tensor) -> torch.Tensor:
         """Coverage word rows [..., W] of world points [..., 3] (each point's voxel)."""
         flat, _ = self.flat_voxel(points)
-        return self.coverage[flat]
+        return rows_at(self.coverage, flat)
 
     def explored_ratio(self, words: torch.Tensor) -> torch.Tensor:
         """Explored-space ratio [...] of packed explored masks [..., W] (int64)."""
         lead = words.shape[:-1]
-        as_bytes = words.contiguous().view(torch.uint8).reshape(*lead, words.shape[-1] * 8).long()
-        return self.byte_weight[as_bytes + self._byte_offset].sum(-1)
+        # int32 indices and index_select: the same values as indexing with int64 indices, at a
+        # third of the time on the CPU (half the index bytes, no advanced-indexing machinery).
+        rows = words.contiguous().view(torch.uint8).reshape(*lead, words.shape[-1] * 8).to(torch.int32)
+        rows.add_(self._byte_offset)
+        return self.byte_weight.index_select(0, rows.view(-1)).view(rows.shape).sum(-1)
 
     def unpack(self, words: torch.Tensor) -> torch.Tensor:
         """Bool mask [..., C] of packed masks [..., W]."""
@@ -204,6 +207,12 @@ class MapTables:
                 setattr(self, name, value.to(device))
         self.device = device
         return self
+
+
+def rows_at(table: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``table[index]`` for a row table [V, ...] and any index shape, by ``index_select`` on the
+    flat index: the same rows, faster on the CPU than advanced indexing."""
+    return table.index_select(0, index.reshape(-1)).view(*index.shape, *table.shape[1:])
 
 
 def _cells(voxels, centres, shape, edge):
