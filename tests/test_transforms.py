@@ -486,3 +486,20 @@ def test_real_env_gate_timeout_against_the_ungated_env():
                 expected = ref[:, target] if steps[e] >= timeout else torch.zeros_like(ref[:, target])
                 assert torch.equal(got[:, target], expected), (t, e, obs_key)
         count = torch.where(plain_data["next", "done"][:, t, 0], 0, count + 1)
+
+
+def test_runs_are_the_maximal_ranges_of_the_positions():
+    from pursuit.transforms._channels import runs
+
+    assert runs([0, 1, 2, 7, 8]) == ((0, 3), (7, 9))
+    assert runs([5, 3, 4]) == ((3, 6),) and runs([]) == () and runs([2, 4]) == ((2, 3), (4, 5))
+
+
+@given(st.sets(st.sampled_from(sorted(SPEC_BLOCKS)), min_size=1))
+def test_the_mask_keeps_exactly_its_blocks_channels_by_slices_or_by_index(blocks):
+    """Against the hand-copied layout: the kept channels in layout order, whether the transform
+    copies them as a few slices (<= 4 ranges) or by index."""
+    mask = ObservationMask(sorted(blocks))
+    x = torch.randn(5, 4, 83)
+    kept = sorted(c for b in blocks for c in range(*SPEC_BLOCKS[b]))
+    assert torch.equal(mask._apply_transform(x), x[..., kept])

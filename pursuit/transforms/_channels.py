@@ -175,6 +175,19 @@ def rows_mask(flags: torch.Tensor | None, batch_shape: torch.Size, device) -> to
     return flags.reshape(*batch_shape, -1).any(-1)
 
 
+def runs(positions) -> tuple[tuple[int, int], ...]:
+    """The sorted positions as maximal ``(start, stop)`` ranges: ``[0, 1, 2, 7, 8]`` gives
+    ``((0, 3), (7, 9))``. A few slices copy channels much faster on the CPU than an index along
+    the last dim (a strided gather per element)."""
+    out: list[list[int]] = []
+    for p in sorted(int(p) for p in positions):
+        if out and p == out[-1][1]:
+            out[-1][1] = p + 1
+        else:
+            out.append([p, p + 1])
+    return tuple((a, b) for a, b in out)
+
+
 def per_env(values: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     """View a per-env tensor [*B] so that it broadcasts against ``like`` [*B, ...]."""
     return values.reshape(*values.shape, *([1] * (like.ndim - values.ndim)))
