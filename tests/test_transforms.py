@@ -498,7 +498,7 @@ def test_runs_are_the_maximal_ranges_of_the_positions():
 @given(st.sets(st.sampled_from(sorted(SPEC_BLOCKS)), min_size=1))
 def test_the_mask_keeps_exactly_its_blocks_channels_by_slices_or_by_index(blocks):
     """Against the hand-copied layout: the kept channels in layout order, whether the transform
-    copies them as a few slices (<= 4 ranges) or by index."""
+    copies them as a few slices (<= MAX_SLICE_RUNS ranges) or by index."""
     mask = ObservationMask(sorted(blocks))
     x = torch.randn(5, 4, 83)
     kept = sorted(c for b in blocks for c in range(*SPEC_BLOCKS[b]))

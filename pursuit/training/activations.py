@@ -18,13 +18,17 @@ import torch
 from torch import nn
 
 
+def _sigmoid_form(x: torch.Tensor) -> torch.Tensor:
+    # The multiply makes a new tensor, so the in-place rest never touches the input.
+    return (x * 2.0).sigmoid_().mul_(2.0).sub_(1.0)
+
+
 class _SigmoidTanh(torch.autograd.Function):
     generate_vmap_rule = True  # torch.func (vmap) rules come from the forward's own ops
 
     @staticmethod
     def forward(x: torch.Tensor) -> torch.Tensor:
-        # The multiply makes a new tensor, so the in-place rest never touches the input.
-        return (x * 2.0).sigmoid_().mul_(2.0).sub_(1.0)
+        return _sigmoid_form(x)
 
     @staticmethod
     def setup_context(ctx, inputs, output):
@@ -45,7 +49,7 @@ def fast_tanh(x: torch.Tensor) -> torch.Tensor:
         return torch.tanh(x)
     if not torch.is_grad_enabled():  # no graph to record (the collector's forward). Not read off
         # x.requires_grad: under torch.func.vmap a batched tensor reports False while the graph runs.
-        return (x * 2.0).sigmoid_().mul_(2.0).sub_(1.0)
+        return _sigmoid_form(x)
     return _SigmoidTanh.apply(x)
 
 

@@ -175,6 +175,10 @@ def rows_mask(flags: torch.Tensor | None, batch_shape: torch.Size, device) -> to
     return flags.reshape(*batch_shape, -1).any(-1)
 
 
+# Up to this many ranges, a transform copies channels as slices (``runs``); beyond, by index.
+MAX_SLICE_RUNS = 4
+
+
 def runs(positions) -> tuple[tuple[int, int], ...]:
     """The sorted positions as maximal ``(start, stop)`` ranges: ``[0, 1, 2, 7, 8]`` gives
     ``((0, 3), (7, 9))``. A few slices copy channels much faster on the CPU than an index along

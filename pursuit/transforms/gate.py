@@ -11,6 +11,7 @@ from pursuit.env.config import GATE_TIMEOUT_STEPS
 from pursuit.env.layout import GATED_BLOCKS, indices
 from pursuit.transforms._channels import (
     EXPLORED_KEY,
+    MAX_SLICE_RUNS,
     OBS_KEY,
     PARTIAL_STEP_KEY,
     RESET_KEY,
@@ -143,15 +144,15 @@ class VisibilityGate(ChannelTransform):
         self.closed = ~opened
         channels = self.input_channels(observation.shape[-1])
         target_runs = self._target_runs(channels)
-        if 0 < len(target_runs) <= 4:
-            # The same values as masked_fill(per_env(closed) & target mask, 0), 5x faster at
-            # 4,096 sub-envs (2026-12-24): a copy, then the closed sub-envs' target slices zeroed.
+        closed = per_env(self.closed, observation)
+        if 0 < len(target_runs) <= MAX_SLICE_RUNS:
+            # The same values as masked_fill(closed & target mask, 0), 5x faster at 4,096
+            # sub-envs (2026-12-24): a copy, then the closed sub-envs' target slices zeroed.
             gated = observation.clone()
             for a, b in target_runs:
-                gated[..., a:b].masked_fill_(per_env(self.closed, observation), 0)
+                gated[..., a:b].masked_fill_(closed, 0)
         else:
-            gated = observation.masked_fill(per_env(self.closed, observation)
-                                            & self._target_mask(channels, observation.device), 0)
+            gated = observation.masked_fill(closed & self._target_mask(channels, observation.device), 0)
         tensordict.set(self.observation_key, gated)
         return tensordict
 

@@ -10,6 +10,7 @@ from torchrl.data import Bounded, Unbounded
 
 from pursuit.env.layout import BLOCKS, OBS_DIM, OBS_LAYOUT, PROFILES, indices
 from pursuit.transforms._channels import (
+    MAX_SLICE_RUNS,
     OBS_KEY,
     ChannelTransform,
     TransformConfigError,
@@ -83,7 +84,7 @@ class ObservationMask(ChannelTransform):
 
     def _apply_transform(self, observation: torch.Tensor) -> torch.Tensor:
         index = self._index(observation.shape[-1], observation.device)
-        if 0 < len(self._runs) <= 4:  # the layout's blocks keep the kept channels in a few ranges
+        if 0 < len(self._runs) <= MAX_SLICE_RUNS:  # the layout's blocks keep them in a few ranges
             # The same values as index_select(-1, ...), 9x faster at 4,096 sub-envs (2026-12-24).
             return torch.cat([observation[..., a:b] for a, b in self._runs], -1)
         return observation.index_select(-1, index)
