@@ -14,6 +14,7 @@ VALUE_NORMS = {"none": None, "popart": PopArtValueNorm, "running": RunningValueN
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}  # model.activation
 MODELS = ("mlp", "gru")  # model.name
 PRIOR_FORMS = ("action", "pre_tanh")  # model.prior_form
+PRIORS = ("guidance", "intercept")  # model.prior (pursuit.baselines.priors.PRIORS)
 ACTION_LIKELIHOODS = ("normal", "clipped")  # model.action_likelihood
 LR_SCHEDULES = ("constant", "linear", "cosine", "adaptive")  # train.lr_schedule
 UPDATE_DTYPES = ("float32", "bfloat16")  # train.update_dtype: the PPO update's matrix products

@@ -90,6 +90,11 @@ class ModelConfig:
     init_std: float = 1.0  # actor's Normal std (before the tanh) at initialisation
     # Residual actor: add the guidance-following command (models.GuidancePrior) to the loc.
     guidance_prior: bool = False
+    # Which prior (baselines/priors.py): "guidance" (GUIDANCE's command) or "intercept" (the same
+    # with proportional-navigation lead on a tracked target, baselines/intercept.py; a project
+    # choice since 2026-12-24). prior_pn_gain: its N, APF+PN's rule (0 < N < 2; 1).
+    prior: str = "guidance"
+    prior_pn_gain: float = 1.0
     # Action units of yaw rate per radian between heading and guidance. 0 (since 2026-12-22): the
     # prior holds its heading, so its body-frame command means the same under any action delay
     # (docs/planner.md, "Delay"); checkpoints before then store 2.0.
@@ -143,6 +148,17 @@ class CurriculumConfig:
 
 
 @dataclass
+class ChaseStartConfig:
+    """Training episodes that begin mid-chase (pursuit.training.chase_starts; a project choice,
+    docs/spec.md): ``fraction`` of the episodes a reset begins start from one of ``pool_size``
+    snapshots of the actor's prior, flown greedily on an ungated copy of the env, taken on the
+    step its team first saw the evader. 0: every episode is a spawn (the paper's)."""
+
+    fraction: float = 0.0
+    pool_size: int = 256  # a 256-sub-env rollout of the prior: ~1,000 steps at Stage 5 (benchmarks/chase_starts.py)
+
+
+@dataclass
 class TrainConfig:
     # Project choice: 256 x 32 = 8,192 frames per batch: twice the episodes in flight of 128 x 64 at
     # the same frames (docs/training.md).
@@ -192,6 +208,11 @@ class TrainConfig:
     # last batch's finished episodes) or curriculum/recent_success (the last `window` episodes).
     objective: str = "curriculum/recent_success"
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    chase_starts: ChaseStartConfig = field(default_factory=ChaseStartConfig)
+    # The evader a run trains against, beside env.evader_policy: the share of training sub-envs
+    # whose evader is the geodesic one (the rest keep env.evader_policy); null: all keep it.
+    # Training only: every evaluation suite names its evader (the evader suite reports both).
+    evader_geodesic_fraction: float | None = None
 
 
 @dataclass

@@ -120,6 +120,10 @@ def validate(cfg) -> None:
         raise ConfigError("model.actor_cells / model.critic_cells must be non-empty lists of sizes >= 1")
     _positive(cfg, "model.init_std")
     _choice(cfg, "model.prior_form", choices.PRIOR_FORMS)
+    _choice(cfg, "model.prior", choices.PRIORS)
+    if not 0.0 <= cfg.model.prior_pn_gain < 2.0:
+        raise ConfigError(f"model.prior_pn_gain={cfg.model.prior_pn_gain}: proportional navigation's N must be "
+                          "in [0, 2) (a velocity command is stable for 0 < N < 2; 1 is APF+PN's)")
     _choice(cfg, "model.action_likelihood", choices.ACTION_LIKELIHOODS)
     _positive(cfg, "model.residual_scale")
     _positive(cfg, "model.explore_std")
@@ -197,6 +201,14 @@ def validate(cfg) -> None:
         raise ConfigError(f"train.curriculum.promote_success={cur.promote_success} must be in (0, 1]")
     _positive(cfg, "train.curriculum.window")
     _positive(cfg, "train.curriculum.stage_frames", allow_zero=True)
+    chase = cfg.train.chase_starts
+    if not 0.0 <= chase.fraction <= 1.0:
+        raise ConfigError(f"train.chase_starts.fraction={chase.fraction} must be a share in [0, 1] (0: no chase starts)")
+    _positive(cfg, "train.chase_starts.pool_size")
+    mix = cfg.train.evader_geodesic_fraction
+    if mix is not None and not 0.0 <= mix <= 1.0:
+        raise ConfigError(f"train.evader_geodesic_fraction={mix} must be a share in [0, 1] or null "
+                          "(null: every training evader is env.evader_policy)")
     _choice(cfg, "logger.backend", choices.LOGGERS)
     _choice(cfg, "logger.mode", {"offline", "online", "disabled"})
     _positive(cfg, "logger.log_every")

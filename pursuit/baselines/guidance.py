@@ -158,10 +158,12 @@ def braked(v: torch.Tensor, ranges: torch.Tensor, rays: torch.Tensor, distance: 
     return v - excess * ray
 
 
-def make_prior(env_config, model_config, blocks) -> GuidancePrior:
-    """The prior of ``model_config`` (``prior_yaw_gain``, ``prior_brake``, ``prior_brake_delay``)
-    over the observation of ``blocks``, with the env's bounds, LiDAR range and step; it brakes on
-    readings to the shield distance over `ray_cover_cos` (2.48 m at the default 2.2 m)."""
+def prior_arguments(env_config, model_config, blocks) -> tuple[tuple, dict]:
+    """The (args, kwargs) of `GuidancePrior` for ``model_config`` (``prior_yaw_gain``,
+    ``prior_brake``, ``prior_brake_delay``) over the observation of ``blocks``, with the env's
+    bounds, LiDAR range and step; it brakes on readings to the shield distance over
+    `ray_cover_cos` (2.48 m at the default 2.2 m). A prior built on this one (baselines.intercept)
+    takes the same."""
     guidance = masked_slice(blocks, "guidance")
     if guidance is None:
         raise ValueError(
@@ -169,13 +171,19 @@ def make_prior(env_config, model_config, blocks) -> GuidancePrior:
         )
     brake = bool(model_config.get("prior_brake", False))
     delay = int(model_config.get("prior_brake_delay", 3))
-    return GuidancePrior(
-        guidance, tuple(float(x) for x in env_config.max_speed),
+    kwargs = dict(
         yaw_gain=float(model_config.get("prior_yaw_gain", 0.0)),
         lidar=masked_slice(blocks, "lidar") if brake else None, lidar_range=float(env_config.lidar_range),
         brake_distance=float(env_config.shield_distance) / ray_cover_cos(),
         brake_time=brake_time(float(env_config.dt), delay) if brake else None,
     )
+    return (guidance, tuple(float(x) for x in env_config.max_speed)), kwargs
+
+
+def make_prior(env_config, model_config, blocks) -> GuidancePrior:
+    """GUIDANCE's prior for ``model_config`` over the observation of ``blocks`` (`prior_arguments`)."""
+    args, kwargs = prior_arguments(env_config, model_config, blocks)
+    return GuidancePrior(*args, **kwargs)
 
 
 class GuidanceFollower(nn.Module):

@@ -54,6 +54,13 @@ def _guidance(env, env_cfg, cfg):
     return make_guidance_policy(env_cfg, PROFILES[PROFILE], cfg.model)
 
 
+def _intercept(env, env_cfg, cfg):
+    from pursuit.baselines.intercept import PROFILE, make_intercept_policy
+    from pursuit.env.layout import PROFILES
+
+    return make_intercept_policy(env_cfg, PROFILES[PROFILE], cfg.model)
+
+
 def _random(env, env_cfg, cfg):
     return RandomPolicy(env.full_action_spec[ACTION].shape, device=env.device)
 
@@ -66,6 +73,8 @@ SCRIPTED: dict[str, ScriptedBaseline] = {
         ScriptedBaseline("apf_pn", "APF+PN", "full", _apf_pn, guidance="euclidean"),
         ScriptedBaseline("apf_pn_g", "APF+PN+G", "full", _apf_pn),
         ScriptedBaseline("guidance", "GUIDANCE", "lite", _guidance),  # baselines.guidance.PROFILE
+        # GUIDANCE with PN lead on a tracked target (baselines.intercept), the intercepting prior.
+        ScriptedBaseline("intercept", "INTERCEPT", "lite", _intercept),
         ScriptedBaseline("random", "RANDOM", "full", _random, trained_baselines_compare_to_it=False),
     )
 }

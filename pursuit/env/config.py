@@ -44,6 +44,11 @@ class RewardConfig:
     # sets it for every learned baseline (conf/config.yaml), since the paper's terms pay nothing
     # beyond 80 m of the evader and nothing in them rewards search (docs/training.md).
     lambda_explore: float = 0.0
+    # Potential-based shaping (reward.potential_shaping; a project option, not SPEC §6): Phi =
+    # -lambda_shape x the geodesic metres to the evader, per pursuer or for the team's nearest
+    # (env.shaping_potential), gamma the algorithm's. 0: none. When used, 0.1, lambda_dir's size
+    # per metre (the rule: a metre of geodesic closing pays what a metre of straight closing does).
+    lambda_shape: float = 0.0
     alpha_p: float = 1.0
     alpha_v: float = 0.1
     alpha_r: float = 1.0
@@ -81,6 +86,9 @@ class EnvConfig:
     centring_length: float = 2.0
     centring_power: float = 1.0  # the saturating pull's lateral fraction: tanh((|e| / length) ** power)
     credit: str = "cgca"  # cgca | no_gate
+    # reward.lambda_shape's potential: each pursuer's own geodesic distance to the evader, or the
+    # team's nearest (the same for every pursuer): own | nearest.
+    shaping_potential: str = "own"
     crash_terminates: bool = True
     team_crash_distance: float = 2.0
     # What a collision is (docs/environment.md, "Collisions"): "shield" (the paper's unified term:
@@ -131,6 +139,7 @@ _CHOICES = {
     "evader_policy": ("repulsive", "geodesic", "random"),
     "guidance": ("geodesic", "euclidean"),
     "credit": ("cgca", "no_gate"),
+    "shaping_potential": ("own", "nearest"),
     "shield_event": ("inside", "entry"),
     "collision": ("shield", "voxel"),
 }
@@ -217,7 +226,7 @@ BOUNDS: dict[str, tuple[float | None, float | None, str, str]] = {
 }
 # Every reward weight is >= 0: the sign of each term is in SPEC §6's equation.
 REWARD_WEIGHTS = ("lambda_dir", "lambda_cap", "lambda_qual", "lambda_col", "lambda_imp", "lambda_lazy",
-                  "lambda_explore", "alpha_p", "alpha_v", "alpha_r")
+                  "lambda_explore", "lambda_shape", "alpha_p", "alpha_v", "alpha_r")
 
 
 def _check_bounds(cfg: EnvConfig) -> None:

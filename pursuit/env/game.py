@@ -18,7 +18,14 @@ from pursuit.env.config import GATE_TIMEOUT_STEPS, EnvConfig, EnvConfigError, st
 from pursuit.env.layout import STATE_DIM
 from pursuit.env.observation import ObsScales, build_observation, build_state, tracking_mode
 from pursuit.env.phase_timer import PhaseTimer
-from pursuit.env.reward import CONTRIB_RANGE, capture_quality, largest_angular_gap, pursuit_reward
+from pursuit.env.reward import (
+    CONTRIB_RANGE,
+    capture_quality,
+    geodesic_potential,
+    largest_angular_gap,
+    potential_shaping,
+    pursuit_reward,
+)
 from pursuit.env.spawn_tables import start_tables, team_formation
 from pursuit.env.state import GameState
 from pursuit.env.tables import MapTables, rows_at
@@ -61,6 +68,13 @@ class Game:
         self.critic_state = True
         # Per-sub-env values of the swept game parameters (set_sub_env_params), None: the config's.
         self.sub_env_params: dict[str, torch.Tensor] = {}
+        # Training only (PursuitEnv.set_evader_mix): indices of the sub-envs whose evader is the
+        # geodesic one while the others' is env.evader_policy; None: every sub-env's is the config's.
+        self.geodesic_envs: torch.Tensor | None = None
+        # The discount of reward.lambda_shape's F = gamma Phi(s') - Phi(s): the learner's
+        # (builders.make_env sets algorithm.gamma); Phi's cap: a walk along every axis of the map.
+        self.shaping_gamma = 0.99
+        self.potential_cap = float(tables.extent.sum())
         self.set_stage(cfg.stage)
 
     def set_stage(self, stage: int) -> None:
@@ -155,6 +169,7 @@ class Game:
             in_shield=torch.zeros(num, n, dtype=torch.bool, device=dev),
             crashed_ever=torch.zeros(num, dtype=torch.bool, device=dev),
             episode_return=torch.zeros(num, device=dev),
+            chase=torch.zeros(num, dtype=torch.bool, device=dev),
             batch_size=[num],
         )
 
@@ -185,7 +200,8 @@ class Game:
         fewer than `gate_timeout_steps` steps, the rule of `VisibilityGate`); None when no gate."""
         if not self.training_gate or self.gate_tau is None:
             return None
-        return (state.explored_ratio <= self.gate_tau) & (state.step < self.gate_timeout_steps)
+        # A chase start's pursuers saw the evader in the rollout it was taken from: its gate is open.
+        return (state.explored_ratio <= self.gate_tau) & (state.step < self.gate_timeout_steps) & ~state.chase
 
     def goal(self, state: GameState) -> torch.Tensor:
         """World goal [E, N, 3]: own last sighting while tracking, else the frontier goal (SPEC §5).
@@ -214,10 +230,35 @@ class Game:
             return obs, obs.new_zeros(obs.shape[0], STATE_DIM)
         return obs, build_state(obs, state, self.scales)
 
+    def potential(self, state: GameState) -> torch.Tensor:
+        """Phi [E, N] of reward.lambda_shape: minus its weight x the geodesic metres from each
+        pursuer to the evader (or the team's nearest: env.shaping_potential)."""
+        evader = state.evader_pos.unsqueeze(-2).expand_as(state.pos)
+        geodesic = self.planner.distance(state.pos, evader)
+        return geodesic_potential(geodesic, state.alive, self.cfg.reward.lambda_shape,
+                                  self.cfg.shaping_potential, self.potential_cap)
+
     # ----- step -----------------------------------------------------------------------------
     def _evader_velocity(self, s: GameState, gen: torch.Generator):
+        vel, heading = self._evader_velocity_of(self.cfg.evader_policy, s, gen)
+        idx = self.geodesic_envs
+        if idx is not None and self.cfg.evader_policy != "geodesic" and idx.numel():
+            # The mixed sub-envs' evaders flee along the geodesics; the wander heading they keep
+            # is unused by that behaviour. (The noise above is drawn for every sub-env, so the
+            # stream does not depend on the mix.)
+            sub = s[idx]
+            geo = dyn.evader_geodesic(self.tables, self.planner, sub.evader_pos, sub.pos, sub.alive,
+                                      speed=self._sub(self.evader_speed, idx), dt=self.cfg.dt)
+            vel = vel.index_copy(0, idx, geo)
+        return vel, heading
+
+    @staticmethod
+    def _sub(value, idx):
+        """A game parameter for the sub-envs ``idx``: a per-sub-env [E, 1] value indexed, a scalar kept."""
+        return value[idx] if torch.is_tensor(value) and value.ndim else value
+
+    def _evader_velocity_of(self, policy: str, s: GameState, gen: torch.Generator):
         cfg = self.cfg
-        policy = cfg.evader_policy
         if policy == "geodesic":
             vel = dyn.evader_geodesic(
                 self.tables, self.planner, s.evader_pos, s.pos, s.alive, speed=self.evader_speed, dt=cfg.dt
@@ -337,6 +378,7 @@ class Game:
                 in_shield=ev["in_shield"],
                 crashed_ever=s.crashed_ever | crash.any(-1),
                 episode_return=s.episode_return,
+                chase=s.chase,
                 batch_size=s.batch_size,
             )
             guidance = self.guidance(new)
@@ -361,12 +403,17 @@ class Game:
                 weights=cfg.reward,
                 credit=cfg.credit,
             )
-            n_alive0 = alive0.sum(-1).clamp(min=1)
-            team_reward = rew["reward"].sum(-1) / n_alive0
-            new.episode_return = s.episode_return + team_reward
             any_crash = crash.any(-1)
             crash_end = (any_crash & cfg.crash_terminates) | ~alive.any(-1)
             terminated = capture | crash_end
+            if cfg.reward.lambda_shape:
+                shaped = potential_shaping(self.potential(s), self.potential(new), terminated, alive0,
+                                           self.shaping_gamma)
+                rew["r_shape"] = shaped
+                rew["reward"] = rew["reward"] + shaped
+            n_alive0 = alive0.sum(-1).clamp(min=1)
+            team_reward = rew["reward"].sum(-1) / n_alive0
+            new.episode_return = s.episode_return + team_reward
             truncated = (step >= cfg.max_steps) & ~terminated
         events = {
             "capture": capture,

@@ -16,6 +16,7 @@ AGENT_INFO = (GROUP, "info")
 STATE = "state"
 INFO = "info"
 EXPLORED = (INFO, "explored_ratio")
+CHASE_START = (INFO, "chase_start")  # the episode began mid-chase (training's chase starts)
 # Model internals
 LOC, SCALE = (GROUP, "loc"), (GROUP, "scale")
 RESIDUAL = (GROUP, "residual")  # the residual actor's network output, before its tanh

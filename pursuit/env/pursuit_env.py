@@ -14,6 +14,7 @@ from torchrl.envs import EnvBase
 from pursuit.env.config import EnvConfig, EnvConfigError, resolve_env_config
 from pursuit.env.game import Game
 from pursuit.env.keys import ACTION, OBS, REWARD, STATE
+from pursuit.env.keys import CHASE_START as CHASE_START_KEY
 from pursuit.env.layout import BLOCKS, OBS_DIM, STATE_DIM
 from pursuit.env.observation import SKIPPABLE
 from pursuit.env.reward import TERMS
@@ -33,6 +34,7 @@ AGENT_FLAGS = (
 )
 AGENT_FLOATS = ("distance",) + tuple(f"r_{t}" for t in TERMS)
 ENV_FLAGS = ("success", "clean_success", "collision", "timeout")
+CHASE_START = CHASE_START_KEY[1]  # ("info", ...): the episode began mid-chase (training's chase starts)
 ENV_FLOATS = ("explored_ratio", "team_reward", "episode_return")
 
 
@@ -134,6 +136,9 @@ class PursuitEnv(EnvBase):
         self._last_critic_state: torch.Tensor | None = None
         self._events: dict | None = None
         self.spawn_block: int | None = None  # repeat_spawns
+        # Training only (set_chase_starts): snapshots a share of the reset sub-envs start from.
+        self.chase_pool: GameState | None = None
+        self.chase_fraction = 0.0
         self._make_specs()
 
     # ----- public helpers -------------------------------------------------------------------
@@ -167,6 +172,45 @@ class PursuitEnv(EnvBase):
             raise EnvConfigError(f"repeat_spawns needs a divisor of {self.num_envs} sub-envs, got {block}")
         self.spawn_block = block
 
+    def set_chase_starts(self, pool: GameState | None, fraction: float) -> None:
+        """Training only: each sub-env a reset spawns starts, with probability ``fraction``, from a
+        state drawn uniformly from ``pool`` instead (its episode marked ``chase``, its return
+        counted from there; `pursuit.training.chase_starts` takes the snapshots). None or 0: plain
+        spawns, and the env's random stream is what it was without the option. Not part of
+        :meth:`episode_state`; evaluation never sets it."""
+        if pool is not None and pool.batch_size[0] == 0:
+            raise EnvConfigError("chase starts need a non-empty pool of snapshots")
+        if not 0.0 <= float(fraction) <= 1.0:
+            raise EnvConfigError(f"the chase-start fraction must be in [0, 1], got {fraction}")
+        self.chase_pool = None if pool is None else pool.to(self.device)
+        self.chase_fraction = float(fraction) if pool is not None else 0.0
+
+    def set_evader_mix(self, geodesic_fraction: float | None) -> None:
+        """Training only: the first round(fraction x num_envs) sub-envs' evader flees along the
+        geodesics (env.evader_policy=geodesic) and the others' is the config's behaviour; None:
+        every sub-env's is the config's. Fixed sub-envs rather than a draw per episode: the share
+        holds in every batch."""
+        if geodesic_fraction is None:
+            self.game.geodesic_envs = None
+            return
+        if not 0.0 <= float(geodesic_fraction) <= 1.0:
+            raise EnvConfigError(f"the geodesic evader's share must be in [0, 1], got {geodesic_fraction}")
+        count = round(float(geodesic_fraction) * self.num_envs)
+        self.game.geodesic_envs = torch.arange(count, device=self.device)
+
+    def _spawn(self, num: int) -> GameState:
+        """``num`` fresh episodes: spawns, a ``chase_fraction`` share of them chase starts."""
+        fresh = self.game.spawn(num, self._rng)
+        if self.chase_pool is None or self.chase_fraction <= 0.0:
+            return fresh
+        dev = self.device
+        chase = torch.rand(num, generator=self._rng, device=dev) < self.chase_fraction
+        pick = torch.randint(self.chase_pool.batch_size[0], (num,), generator=self._rng, device=dev)
+        idx = chase.nonzero().squeeze(-1)
+        if idx.numel():
+            fresh[idx] = self.chase_pool[pick[idx]]
+        return fresh
+
     @property
     def sub_env_params(self) -> dict[str, torch.Tensor]:
         """The per-sub-env game parameters set by :meth:`set_sub_env_params` (name -> [num_envs])."""
@@ -183,6 +227,8 @@ class PursuitEnv(EnvBase):
     def load_episode_state(self, saved: dict) -> None:
         """Continue the episodes of :meth:`episode_state` (same map, same number of sub-envs)."""
         game = {k: v.to(self.device) for k, v in saved["game"].items()}
+        # Checkpoints before chase starts (2026-12-24) hold no chase flags: none of theirs is one.
+        game.setdefault("chase", torch.zeros(self.num_envs, dtype=torch.bool, device=self.device))
         self._state = GameState(**game, batch_size=[self.num_envs], device=self.device)
         self._last_obs = saved["last_obs"].to(self.device)
         self._last_critic_state = saved["last_critic_state"].to(self.device)
@@ -232,6 +278,7 @@ class PursuitEnv(EnvBase):
         agent_info = {k: flag(e, n, 1) for k in AGENT_FLAGS} | {k: real(e, n, 1) for k in AGENT_FLOATS}
         env_info = {k: flag(e, 1) for k in ENV_FLAGS} | {k: real(e, 1) for k in ENV_FLOATS}
         env_info["episode_steps"] = Unbounded(shape=(e, 1), dtype=torch.int64, device=dev)
+        env_info[CHASE_START] = flag(e, 1)
         self.observation_spec = Composite(
             agents=Composite(
                 observation=real(e, n, OBS_DIM), info=Composite(agent_info, shape=(e, n)), shape=(e, n)
@@ -275,6 +322,7 @@ class PursuitEnv(EnvBase):
             done = {"done": term | trunc, "terminated": term, "truncated": trunc}
         env_info["explored_ratio"] = own(state.explored_ratio)
         env_info["episode_steps"] = state.step.to(torch.int64).unsqueeze(-1)
+        env_info[CHASE_START] = own(state.chase)
         agents = TensorDict({"observation": obs, "info": agent_info}, batch_size=[e, n], device=dev)
         if events is not None:
             agents["reward"] = events["rewards"]["reward"].unsqueeze(-1)
@@ -289,7 +337,7 @@ class PursuitEnv(EnvBase):
             mask = tensordict.get("_reset").reshape(self.num_envs)
         if self._state is None or mask is None or bool(mask.all()):
             block = self.spawn_block or self.num_envs
-            self._state = self.game.spawn(block, self._rng)
+            self._state = self._spawn(block) if self.spawn_block is None else self.game.spawn(block, self._rng)
             if block != self.num_envs:  # blocks of the same episodes (see repeat_spawns)
                 self._state = self._state[torch.arange(self.num_envs, device=self.device) % block]
             obs, critic_state = self.game.observe(self._state)
@@ -299,7 +347,7 @@ class PursuitEnv(EnvBase):
             out = self._output(self._last_obs, self._last_critic_state, None, self._state)
         else:
             idx = mask.nonzero().squeeze(-1)
-            fresh = self.game.spawn(idx.numel(), self._rng)
+            fresh = self._spawn(idx.numel())
             sub_obs, sub_state = self.game.observe(fresh)
             state = self._state.clone()
             state[idx] = fresh

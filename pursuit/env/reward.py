@@ -20,7 +20,7 @@ DIR_ZERO = 80.0  # g_dir falls linearly to 0 here
 CONTRIB_RANGE = 60.0  # hard gate of the capture share and of participation / laziness
 CLOSING_THRESHOLD = 0.5  # m/s of closing speed that counts as participating
 
-TERMS = ("dir", "cap", "qual", "col", "imp", "lazy", "explore")
+TERMS = ("dir", "cap", "qual", "col", "imp", "lazy", "explore", "shape")
 
 
 def direction_gate(distance: torch.Tensor) -> torch.Tensor:
@@ -130,10 +130,35 @@ def pursuit_reward(
         "r_lazy": -w.lambda_lazy * lazy.to(dist.dtype),
         "r_explore": w.lambda_explore * explore_gain if explore_gain is not None else torch.zeros_like(dist),
     }
+    terms["r_shape"] = torch.zeros_like(dist)  # the env adds `potential_shaping` (not SPEC §6)
     # Pursuers not alive at the start of the step earn nothing (they are frozen wrecks).
     terms = {k: v * alive_f for k, v in terms.items()}
     total = sum(terms.values())
     return {"reward": total, **terms, "rho": rho, "share": share * alive_f}
+
+
+def geodesic_potential(geodesic: torch.Tensor, alive: torch.Tensor, weight: float, per: str,
+                       cap: float) -> torch.Tensor:
+    """Phi [..., N] = -weight x the geodesic metres to the evader, ``per`` "own" (each pursuer's
+    own distance) or "nearest" (the team's nearest alive pursuer's, the same for all). Distances
+    are capped at ``cap`` (an unreachable evader reads it), so Phi is bounded."""
+    d = geodesic.nan_to_num(nan=cap, posinf=cap).clamp(max=cap)
+    if per == "nearest":
+        nearest = torch.where(alive, d, torch.full_like(d, cap)).amin(-1, keepdim=True)
+        d = nearest.expand_as(d)
+    return -weight * d
+
+
+def potential_shaping(phi_prev: torch.Tensor, phi: torch.Tensor, terminated: torch.Tensor,
+                      alive: torch.Tensor, gamma: float) -> torch.Tensor:
+    """F = gamma Phi(s') - Phi(s) per pursuer [..., N] (Ng, Harada and Russell 1999): a reward of
+    this form leaves the optimal policy unchanged. Phi(s') is 0 where the episode terminated
+    (capture or crash; a truncation keeps it, since the return is bootstrapped there), so an
+    episode's discounted sum of F is gamma^T Phi(s_T) - Phi(s_0) with Phi(s_T) = 0 at a terminal
+    state. Pursuers not alive at the start of the step get 0, as for every other term."""
+    end = terminated.unsqueeze(-1)
+    shaped = gamma * torch.where(end, torch.zeros_like(phi), phi) - phi_prev
+    return shaped * alive.to(phi.dtype)
 
 
 _WEIGHT_ROLES = {
@@ -145,6 +170,7 @@ _WEIGHT_ROLES = {
     "lambda_lazy": "within 60 m and not closing",
     "lambda_explore": "coverage term, per unit of explored ratio a pursuer's coverage adds (0 in the env; "
     "pursuit-train sets 10)",
+    "lambda_shape": "potential-based shaping, per geodesic metre to the evader (0: none; not SPEC §6)",
     "alpha_p": "contribution: proximity exp(-d / d0)",
     "alpha_v": "contribution: closing speed (m/s, positive part)",
     "alpha_r": "contribution: inside the capture radius",

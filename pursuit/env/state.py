@@ -36,6 +36,9 @@ class GameState:
     in_shield: torch.Tensor  # bool [E, N] within the shield distance of an obstacle at the last step
     crashed_ever: torch.Tensor  # bool [E] a crash happened this episode (clean success needs none)
     episode_return: torch.Tensor  # [E] sum of the team reward (mean over alive pursuers)
+    # bool [E]: the episode began mid-chase, from a snapshot of the prior's own rollout (training
+    # only: PursuitEnv.set_chase_starts); its training gate stays open.
+    chase: torch.Tensor
 
 
 def state_bytes_per_env(state: GameState) -> int:

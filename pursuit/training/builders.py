@@ -15,7 +15,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.objectives import ValueEstimators
 
 from pursuit import choices
-from pursuit.baselines.guidance import make_prior
+from pursuit.baselines.priors import make_prior
 from pursuit.config import Config, observation_blocks
 from pursuit.env.keys import ACTION, LOG_PROB, OBS, REWARD, STATE, VALUE
 from pursuit.training import models
@@ -49,6 +49,9 @@ def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> Transfo
     base = PursuitEnv(cfg.env, num_envs=num_envs, device=device, training_gate=gated,
                       observed_blocks=observation_blocks(cfg),
                       critic_state=cfg.algorithm.critic == "centralised")
+    if training:
+        base.set_evader_mix(cfg.train.get("evader_geodesic_fraction"))
+        base.game.shaping_gamma = float(cfg.algorithm.gamma)  # env.reward.lambda_shape's F
     transforms = []
     if gated:
         transforms.append(VisibilityGate(base.gate_tau))

@@ -66,10 +66,19 @@ def episode_metrics(data) -> dict[str, float]:
     """
     done = data.get(("next", "done")).squeeze(-1)
     info = data.get(("next", "info"))[done]
-    metrics = {"episode/count": float(done.sum())}
+    metrics = {"episode/count": float(done.sum()),
+               # Per million frames, so runs of other batch sizes compare: the learning signal's rate.
+               "episode/per_M_frames": 1e6 * float(done.sum()) / max(1, done.numel())}
     for flag in EPISODE_FLAGS:
         if flag in info.keys():
             metrics[f"episode/{flag}"] = _mean(info.get(flag))
+    if "success" in info.keys():
+        metrics["episode/captures_per_M_frames"] = 1e6 * float(info.get("success").sum()) / max(1, done.numel())
+    if "chase_start" in info.keys():
+        chase = info.get("chase_start").reshape(-1)
+        metrics["episode/chase_starts"] = float(chase.sum())
+        if bool(chase.any()):
+            metrics["episode/chase_success"] = _mean(info.get("success").reshape(-1)[chase])
     if "episode_steps" in info.keys():
         metrics["episode/length"] = _mean(info.get("episode_steps"))
     # The team return (SPEC §6: the mean reward over alive pursuers, summed over the episode).

@@ -49,6 +49,7 @@ from pursuit.training.builders import (
     set_stage,
     signature,
 )
+from pursuit.training.chase_starts import set_chase_starts
 from pursuit.training.curriculum import Curriculum
 from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
 from pursuit.training.lr_schedules import current_lr, lr_factor, step_schedule
@@ -90,6 +91,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                                                   loss_module, optim, scheduler, curriculum)
         say(f"resuming {resume_path} at iteration {iteration}, {frames} frames")
     set_stage(env, curriculum.stage)
+    set_chase_starts(env, cfg, curriculum.stage, device)  # train.chase_starts: a pool per stage
     set_exploration_std(policy, cfg.model, frames, cfg.train.total_frames)
     if iteration >= n_iterations:
         say(f"{resume_path} already holds all {n_iterations} iterations; nothing to do")
@@ -158,6 +160,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
 
         if curriculum.record(data, (iteration - 1) * cfg.train.rollout_steps):
             set_stage(env, curriculum.stage)
+            set_chase_starts(env, cfg, curriculum.stage, device)
             progress.write(f"pursuit-train: stage {curriculum.stage} at {frames} frames "
                            f"({(time.perf_counter() - run_start) / 60.0:.1f} min), "
                            f"promoted by {curriculum.promotion_reasons[-1]}")

@@ -19,6 +19,7 @@ from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs.transforms import Compose, Transform, TransformedEnv
 
 from pursuit.env.keys import ACTION as ACTION_KEY  # noqa: F401
+from pursuit.env.keys import CHASE_START as CHASE_KEY  # noqa: F401
 from pursuit.env.keys import EXPLORED as EXPLORED_KEY  # noqa: F401
 from pursuit.env.keys import OBS as OBS_KEY
 from pursuit.env.layout import OBS_DIM

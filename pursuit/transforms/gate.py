@@ -10,6 +10,7 @@ from tensordict import TensorDictBase
 from pursuit.env.config import GATE_TIMEOUT_STEPS
 from pursuit.env.layout import GATED_BLOCKS, indices
 from pursuit.transforms._channels import (
+    CHASE_KEY,
     EXPLORED_KEY,
     MAX_SLICE_RUNS,
     OBS_KEY,
@@ -139,6 +140,9 @@ class VisibilityGate(ChannelTransform):
             explored = torch.zeros(steps.shape, device=observation.device)
         explored = explored.reshape(*steps.shape, -1)[..., 0]
         opened = explored > self.tau
+        chase = tensordict.get(CHASE_KEY, None)
+        if chase is not None:  # a chase start's pursuers have seen the evader (PursuitEnv.set_chase_starts)
+            opened = opened | chase.reshape(*steps.shape, -1)[..., 0]
         if self.timeout_steps is not None:
             opened = opened | (steps >= self.timeout_steps)
         self.closed = ~opened
