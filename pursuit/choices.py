@@ -16,5 +16,5 @@ MODELS = ("mlp", "gru")  # model.name
 PRIOR_FORMS = ("action", "pre_tanh")  # model.prior_form
 ACTION_LIKELIHOODS = ("normal", "clipped")  # model.action_likelihood
 LR_SCHEDULES = ("constant", "linear", "cosine", "adaptive")  # train.lr_schedule
-UPDATE_DTYPES = ("float32", "bfloat16")  # train.update_dtype: the PPO update's matrix products
+UPDATE_DTYPES = ("float32", "bfloat16", "auto")  # train.update_dtype: the PPO update's matrix products
 LOGGERS = ("wandb", "csv", "tensorboard", "none")  # logger.backend (torchrl's loggers)

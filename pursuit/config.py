@@ -182,10 +182,12 @@ class TrainConfig:
     compile: bool = False
     # The PPO update's loss forward under torch.autocast in bfloat16 (its matrix products in bf16,
     # the distributions' and losses' reductions in float32 as autocast keeps them), only where the
-    # device has bf16 instructions (devices.native_bf16: AVX512-BF16 or AMX CPUs, CUDA GPUs that
-    # support it); elsewhere the run says so in one line and stays in float32. Off by default: the
-    # project's CPU has no bf16 instructions, so its effect on learning is not measured
-    # (docs/performance.md, "bf16").
+    # device has bf16 instructions (devices.native_bf16: AVX512-BF16 or AMX-BF16 CPUs, CUDA GPUs of
+    # compute capability 8.0 on); elsewhere the run says so in one line and stays in float32.
+    # auto: bfloat16 where the device has them, float32 elsewhere; a resume keeps the checkpoint's
+    # dtype (devices.resolve_update_dtype). The run's config and checkpoints record the dtype used.
+    # float32 by default, not auto: bf16's effect on learning is not yet measured on a core that
+    # has the instructions (docs/performance.md, "bf16").
     update_dtype: str = "float32"
     # The metric of the last iteration that the app returns and writes to <run dir>/objective.json:
     # what a sweep maximises (docs/sweeps.md). Any key of the train log, e.g. episode/success (the

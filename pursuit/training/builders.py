@@ -160,11 +160,11 @@ def config_from_yaml(text: str) -> DictConfig:
 
 MISSING_KEY = object()
 # Keys whose default changed meaning on 2026-12-21 (SPEC §3, §10): what a run before it used.
-# Keys added since (the prior's braking, 2026-12-22; the fast tanh, 2026-12-24): their value before
-# they existed.
+# Keys added since (the prior's braking, 2026-12-22; the fast tanh, 2026-12-24; the update's dtype,
+# whose auto resume reads the checkpoint's): their value before they existed.
 LEGACY_DEFAULTS = {"model.prior_form": "pre_tanh", "env.lidar_sees_pursuers": False, "env.centring_gain": 1.0,
                    "env.centring_length": 0.0, "model.prior_brake": False,
-                   "model.fast_tanh": False}
+                   "model.fast_tanh": False, "train.update_dtype": "float32"}
 
 
 def policy_from_checkpoint(path: str | Path, env=None, device="cpu"):

@@ -36,7 +36,7 @@ from torchrl.modules import set_recurrent_mode
 from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config_checks import validate
-from pursuit.devices import native_bf16, resolve_device
+from pursuit.devices import autocast, resolve_device, resolve_update_dtype
 from pursuit.errors import PursuitError
 from pursuit.extras import MissingExtraError
 from pursuit.training import checkpoint as ckpt
@@ -110,10 +110,12 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
                                  batch_size=cfg.train.minibatch_size // chunk)
     planned_steps = cfg.train.num_epochs * (frames_per_batch // cfg.train.minibatch_size)
     train_keys = train_keys_of(loss_module)
+    # What the update runs in, recorded in the config the logger and the checkpoints store.
+    stored_dtype = config_from_yaml(payload["config"]).train.update_dtype if payload is not None else None
+    cfg.train.update_dtype, line = resolve_update_dtype(cfg.train.update_dtype, device, stored_dtype)
+    if line is not None:
+        say(line)
     bf16 = cfg.train.update_dtype == "bfloat16"
-    if bf16 and not native_bf16(device)[0]:
-        say(f"train.update_dtype=bfloat16: {native_bf16(device)[1]}; the update runs in float32")
-        bf16 = False
     update = make_update(loss_module, optim, cfg.train.max_grad_norm, bf16)
     critic_update = make_update(loss_module, optim, cfg.train.max_grad_norm, bf16, actor=False)
     if cfg.train.compile:  # as torchrl's PPO recipes do: the loss, backward, clip and Adam step
@@ -259,10 +261,10 @@ def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = Fa
     actor_params = list(loss_module.actor_network_params.values(True, True))
     critic_params = list(loss_module.critic_network_params.values(True, True))
     max_norm = max_grad_norm or float("inf")
-    device_type = actor_params[0].device.type
+    device = actor_params[0].device  # the autocast's device type follows the networks' (cpu, cuda)
 
     def update(minibatch):
-        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=bf16):
+        with autocast(device, bf16):
             loss_vals = loss_module(minibatch)
         loss_value = sum(loss_vals[key] for key in (LOSS_KEYS if actor else ("loss_critic",)))
         loss_value.backward()
