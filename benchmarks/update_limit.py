@@ -28,10 +28,11 @@ from collections import Counter
 
 import torch
 from hydra import compose, initialize_config_dir
-from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+from torchrl.data import ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import set_recurrent_mode
 
 from pursuit.training.builders import one_collected_batch
+from pursuit.training.row_storage import RowGatherStorage
 from pursuit.training.train import CONF_DIR, make_update, train_keys_of
 
 OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::tanh", "aten::tanh_backward")
@@ -43,7 +44,7 @@ def build_step(cfg):
     frames = cfg.train.num_envs * cfg.train.rollout_steps
     recurrent = cfg.model.name == "gru"
     chunk = cfg.train.rollout_steps if recurrent else 1
-    buffer = ReplayBuffer(storage=LazyTensorStorage(frames // chunk), sampler=SamplerWithoutReplacement(),
+    buffer = ReplayBuffer(storage=RowGatherStorage(frames // chunk), sampler=SamplerWithoutReplacement(),
                           batch_size=cfg.train.minibatch_size // chunk)
     selected = data.select(*train_keys_of(loss), strict=False)
     buffer.extend(selected if recurrent else selected.reshape(-1))

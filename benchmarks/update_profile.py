@@ -18,6 +18,10 @@ defaults (Adam and `clip_grad_norm_` loop over the parameters one tensor at a ti
 `--compare tanh` times the networks' tanh: `torch.tanh` (`model.fast_tanh=false`) against
 `2 * sigmoid(2x) - 1` (`model.fast_tanh=true`, the default since 2026-12-24).
 
+`--compare gather` times the minibatch read: torchrl's `LazyTensorStorage` (each leaf `x[index]`,
+torch's advanced indexing) against `pursuit.training.row_storage.RowGatherStorage` (`index_select`
+rows, what `pursuit-train` runs since 2026-12-24; the other comparisons use it too).
+
 Then prints torch.profiler's top operators of the default variant, by self CPU time. No target:
 the figures tell which change of issue 16's list would pay.
 """
@@ -34,9 +38,10 @@ from omegaconf import OmegaConf
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
 from pursuit.training.builders import one_collected_batch
+from pursuit.training.row_storage import RowGatherStorage
 from pursuit.training.train import CONF_DIR, LOSS_KEYS, train_keys_of
 
-# name -> (loss functional, Adam keywords, clip_grad_norm_ foreach, config overrides)
+# name -> (loss functional, Adam keywords, clip_grad_norm_ foreach, config overrides[, storage class])
 VARIANTS = {
     "functional": {"functional=True": (True, {}, None, []), "functional=False": (False, {}, None, [])},
     "optim": {"defaults": (True, {}, None, []), "adam foreach": (True, {"foreach": True}, None, []),
@@ -44,6 +49,8 @@ VARIANTS = {
               "adam+clip foreach": (True, {"foreach": True}, True, [])},
     "tanh": {"torch.tanh": (True, {}, None, ["model.fast_tanh=false"]),
              "fast tanh": (True, {}, None, ["model.fast_tanh=true"])},
+    "gather": {"x[index]": (True, {}, None, [], LazyTensorStorage),
+               "index_select": (True, {}, None, [], RowGatherStorage)},
 }
 
 
@@ -73,10 +80,11 @@ def main() -> None:
         cfg = compose("config", overrides=[f"baseline={args.baseline}", "logger=none", *args.overrides])
     frames = cfg.train.num_envs * cfg.train.rollout_steps
     variants = {}
-    for name, (functional, adam, clip_foreach, overrides) in VARIANTS[args.compare].items():
+    for name, (functional, adam, clip_foreach, overrides, *storage) in VARIANTS[args.compare].items():
         _, _, loss, data = one_collected_batch(OmegaConf.merge(cfg, OmegaConf.from_dotlist(overrides)),
                                                functional)
-        buffer = ReplayBuffer(storage=LazyTensorStorage(frames), sampler=SamplerWithoutReplacement(),
+        storage_class = storage[0] if storage else RowGatherStorage
+        buffer = ReplayBuffer(storage=storage_class(frames), sampler=SamplerWithoutReplacement(),
                               batch_size=cfg.train.minibatch_size)
         buffer.extend(data.select(*train_keys_of(loss), strict=False).reshape(-1))
         optim = torch.optim.Adam(loss.parameters(), cfg.train.lr, **adam)

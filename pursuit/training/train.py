@@ -30,7 +30,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+from torchrl.data import ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import set_recurrent_mode
 
 from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
@@ -53,6 +53,7 @@ from pursuit.training.curriculum import Curriculum
 from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
 from pursuit.training.lr_schedules import current_lr, lr_factor, step_schedule
 from pursuit.training.models import ResidualCommand
+from pursuit.training.row_storage import RowGatherStorage
 from pursuit.world.cache import remove_orphan_temp_files
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -105,7 +106,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         say(f"{resume_path} holds no running episodes of {cfg.train.num_envs} sub-envs; starting fresh ones")
     # Recurrent minibatches are whole [rollout_steps] chunks, so the storage holds one per sub-env.
     chunk = cfg.train.rollout_steps if recurrent else 1
-    replay_buffer = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch // chunk, device=device),
+    replay_buffer = ReplayBuffer(storage=RowGatherStorage(frames_per_batch // chunk, device=device),
                                  sampler=SamplerWithoutReplacement(),
                                  batch_size=cfg.train.minibatch_size // chunk)
     planned_steps = cfg.train.num_epochs * (frames_per_batch // cfg.train.minibatch_size)
