@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	# editable_mode=compat: the clone's folder on sys.path, so that Hydra's plugin scan (pkgutil over
 	# the hydra_plugins namespace) finds hydra_plugins/pursuit_sweeper; the default editable finder
 	# imports it but cannot list it.
-	$(PY) -m pip install -q -e ".[dev,export,launchers,sweep]" --config-settings editable_mode=compat
+	$(PY) -m pip install -q -e ".[dev,export,launchers,sweep,pettingzoo,examples]" --config-settings editable_mode=compat
 	touch $(STAMP)
 
 # The main job, ~9 minutes on one core (9.5 measured 2026-12-17, with the setup check): (1) train

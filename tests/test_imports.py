@@ -72,6 +72,7 @@ LAYERS = {
     "pursuit.training": 4,
     "pursuit.evaluation": 5,  # loads checkpoints through pursuit.training
     "pursuit.reporting": 6,
+    "pursuit.integrations": 6,  # the game for other libraries, over the evaluation's env stack
 }  # fmt: skip
 # One module per command, named after it; nothing imports a command module.
 COMMANDS = {
