@@ -173,6 +173,11 @@ class TrainConfig:
     keep_checkpoints: int = 3  # periodic iter_*.pt files kept besides last.pt
     resume: str | None = None  # a checkpoint file, a run dir, or "auto"
     progress: bool = True  # tqdm bar
+    # With progress=false (a batch job), a status line on stdout and in train.log every this many
+    # iterations (0: by time alone) or seconds (0: by iterations alone), besides the first
+    # iteration's, the promotions and the end summary (pursuit.training.run_log, docs/training.md).
+    status_every: int = 0
+    status_seconds: float = 60.0
     # torch intra-op threads; 0 leaves torch's default. Project choice: 1, because the networks and
     # the env's ops are small and extra threads mostly wait (docs/performance.md, "Threads").
     threads: int = 1

@@ -161,6 +161,8 @@ def validate(cfg) -> None:
     _positive(cfg, "train.time_limit_min", allow_zero=True)
     _positive(cfg, "train.keep_checkpoints", allow_zero=True)
     _positive(cfg, "train.threads", allow_zero=True)
+    _positive(cfg, "train.status_every", allow_zero=True)
+    _positive(cfg, "train.status_seconds", allow_zero=True)
     if cfg.train.max_grad_norm is not None:
         _positive(cfg, "train.max_grad_norm")
     _choice(cfg, "train.lr_schedule", choices.LR_SCHEDULES)

@@ -62,7 +62,7 @@ def run(cfg, run_dir: Path) -> dict:
         cfg.tracker, run_dir, f"eval-{source.method}-{cfg.suite.name}", plain, group=source.method
     )
     try:
-        return evaluate_suite(
+        summaries = evaluate_suite(
             source, cfg.suite, run_dir, episodes=cfg.episodes, seeds=cfg.seeds,
             env_overrides=OmegaConf.to_container(cfg.env), deterministic=cfg.deterministic,
             device=cfg.device, seed_offset=cfg.seed_offset, tracker=tracker, compact=cfg.compact,
@@ -72,6 +72,34 @@ def run(cfg, run_dir: Path) -> dict:
         )  # fmt: skip
     finally:
         tracker.close()
+    print(summary_table(summaries, f"{source.method} on suite {cfg.suite.name}", run_dir), flush=True)
+    return summaries
+
+
+TABLE_METRICS = ("success", "collision", "timeout", "steps")
+
+
+def summary_table(summaries: dict, title: str, run_dir: Path) -> str:
+    """The run's last lines: per setting, each metric's mean ± std over seeds and its bootstrap CI
+    (summary.json's figures), and where the tables are."""
+    def cell(metric: str, stats: dict) -> str:
+        if stats.get("mean") is None:
+            return "n/a"
+        digits = 1 if metric == "steps" else 3  # steps, or a rate
+        std = "" if stats.get("std") is None else f" ± {stats['std']:.{digits}f}"
+        ci = "" if stats.get("ci_low") is None else \
+            f" [{stats['ci_low']:.{digits}f}, {stats['ci_high']:.{digits}f}]"
+        return f"{stats['mean']:.{digits}f}{std}{ci}"
+
+    rows = [["setting", "episodes", *TABLE_METRICS]]
+    for name, summary in summaries.items():
+        cells = [cell(m, summary["metrics"][m]) for m in TABLE_METRICS]
+        rows.append([name, str(summary["episodes"]), *cells])
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(text.ljust(width) for text, width in zip(row, widths)).rstrip() for row in rows]
+    confidence = next(iter(summaries.values()), {}).get("confidence", 0.95)
+    return "\n".join([f"pursuit-eval: {title} (mean ± std over seeds [{confidence:.0%} bootstrap CI]):",
+                      *lines, f"pursuit-eval: episodes and summaries in {run_dir}"])
 
 
 def _precheck(argv: list[str]) -> None:

@@ -157,15 +157,23 @@ def batch_metrics(data, training_tds: list, planned_steps: int, lr: float, curri
 
 
 class Progress:
-    """The run's progress bar. A time-limited run ends at its time budget long before its frame
-    total (the default 50 M), so its bar counts seconds of the budget and shows the frames in the
-    postfix; otherwise it counts frames. Warnings (a NaN action) go above the bar."""
+    """The run's progress bar and its log (`pursuit.training.run_log.RunLog`). A time-limited run
+    ends at its time budget long before its frame total (the default 50 M), so its bar counts
+    seconds of the budget and shows the frames in the postfix; otherwise it counts frames. Warnings
+    and promotions go above the bar and into ``train.log``; with ``train.progress=false`` the log
+    prints status lines instead of a bar, and ``close`` ends the run with its summary."""
 
-    def __init__(self, train_cfg, total_frames: int, frames: int, start: float):
+    def __init__(self, train_cfg, total_frames: int, frames: int, start: float,
+                 output_dir: str | Path | None = None, deadline: float | None = None):
         from tqdm import tqdm
+
+        from pursuit.training.run_log import RunLog
 
         self.timed = bool(train_cfg.time_limit_min)
         self.start = start
+        self.shown = bool(train_cfg.progress)
+        self.log = None if output_dir is None else RunLog(train_cfg, output_dir, total_frames, frames, start,
+                                                          deadline)
         if self.timed:
             self.bar = tqdm(total=round(60.0 * train_cfg.time_limit_min), unit="s", dynamic_ncols=True,
                             disable=not train_cfg.progress, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} s "
@@ -175,7 +183,10 @@ class Progress:
                             disable=not train_cfg.progress)
 
     def write(self, line: str) -> None:
-        self.bar.write(line)
+        if self.shown or self.log is None:
+            self.bar.write(line)
+        if self.log is not None:
+            self.log.line(line, stdout=not self.shown)
 
     def update(self, batch_frames: int, frames: int, metrics: dict, now: float) -> None:
         postfix = {"stage": metrics["curriculum/stage"],
@@ -187,6 +198,8 @@ class Progress:
         else:
             self.bar.update(batch_frames)
         self.bar.set_postfix(postfix)
+        if self.log is not None:
+            self.log.update(frames, metrics, now)
         if metrics.get("train/skipped_steps"):
             self.write(f"pursuit-train: iteration {metrics['iteration']}: "
                        f"{metrics['train/skipped_steps']:.0f} minibatch step(s) had non-finite gradients "
@@ -195,5 +208,11 @@ class Progress:
             self.write(f"pursuit-train: iteration {metrics['iteration']}: {metrics['env/nan_actions']:.0f} "
                        f"agent-steps had a NaN action (read as 0); the policy has diverged")
 
-    def close(self) -> None:
+    def close(self, checkpoint: Path | None = None, cfg=None) -> None:
+        """Close the bar; with ``cfg``, end the log with the run's summary (``checkpoint``: its
+        last checkpoint file)."""
+        import time
+
         self.bar.close()
+        if self.log is not None and cfg is not None:
+            self.log.summary(checkpoint, time.perf_counter(), cfg)

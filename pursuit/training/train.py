@@ -123,8 +123,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     checkpoint_dir = output_dir / "checkpoints"
     remove_orphan_temp_files(checkpoint_dir)  # left by a run of this folder killed mid-write
     run_start = iteration_start = time.perf_counter()
-    progress = Progress(cfg.train, n_iterations * frames_per_batch, frames, run_start)
     deadline = run_start + 60.0 * cfg.train.time_limit_min if cfg.train.time_limit_min else None
+    progress = Progress(cfg.train, n_iterations * frames_per_batch, frames, run_start, output_dir, deadline)
     metrics: dict = {}
     for data in collector:
         times = {"collect": time.perf_counter() - iteration_start}
@@ -186,7 +186,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
             break
         iteration_start = time.perf_counter()
 
-    progress.close()
+    progress.close(checkpoint_dir / ckpt.LAST, cfg)  # the summary: the checkpoint, how to evaluate it
     collector.shutdown()
     if logger is not None:
         logger.close()
