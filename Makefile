@@ -58,7 +58,7 @@ report: $(STAMP)
 		--no-episodes --out $(RECORD)
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check pursuit tests benchmarks launch hydra_plugins
+	$(VENV)/bin/ruff check pursuit tests benchmarks launch hydra_plugins examples
 
 # Two pytest workers, one per core, each test file on one worker (its module fixtures built once):
 # the suite is mostly single-threaded processes, so the second core halves its wall time.
