@@ -4,6 +4,8 @@ baselines scoring through it as through pursuit-eval, episode by episode."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -55,7 +57,8 @@ def test_torchrl_pettingzoo_wrapper_round_trip_passes_check_env_specs():
     from torchrl.envs import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs
 
-    with pytest.warns(UserWarning, match="1.24.3"):  # torchrl names the version it tests with
+    with warnings.catch_warnings():  # torchrl warns on any PettingZoo but the 1.24.3 it tests with
+        warnings.simplefilter("ignore", UserWarning)
         wrapped = PettingZooWrapper(PursuitParallelEnv(**TINY), return_state=True, seed=0)
     check_env_specs(wrapped, seed=0)
     rollout = wrapped.rollout(5)
@@ -85,6 +88,8 @@ def test_reset_options_and_bad_input_are_one_line():
         env.reset(options={"map": "stage5"})
     with pytest.raises(IntegrationError, match="missing"):
         env.step({"pursuer_0": np.zeros(4, np.float32)})
+    with pytest.raises(IntegrationError, match=r"unknown argument\(s\) \['maps'\]"):
+        PursuitParallelEnv(maps="tiny")
     vec = PursuitVecEnv(2, **TINY)
     vec.reset(seed=0)
     with pytest.raises(IntegrationError, match=r"shape \(2, 4, 4\)"):

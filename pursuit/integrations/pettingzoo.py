@@ -23,12 +23,10 @@ return...) and its own flags (capture, crash, alive, distance, reward terms), as
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from pursuit.extras import require_extra
-from pursuit.integrations.vector import ENV_INFO, GameOptions, IntegrationError, PursuitVecEnv
+from pursuit.integrations.vector import ENV_INFO, IntegrationError, PursuitVecEnv, game_options
 
 require_extra("pettingzoo", "pettingzoo", "pursuit.integrations.pettingzoo")
 from gymnasium.spaces import Box  # noqa: E402  (pettingzoo brings gymnasium)
@@ -56,7 +54,7 @@ class PursuitParallelEnv(ParallelEnv):
         if render_mode not in (None, "rgb_array"):
             raise IntegrationError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        self._vec = PursuitVecEnv(1, GameOptions(**options), autoreset=False, agent_info=True)
+        self._vec = PursuitVecEnv(1, game_options(options), autoreset=False, agent_info=True)
         n = self._vec.n_agents
         self.possible_agents = [f"{AGENT_PREFIX}_{i}" for i in range(n)]
         self.agents: list[str] = []
@@ -65,11 +63,10 @@ class PursuitParallelEnv(ParallelEnv):
         self.action_spaces = {a: _box(self._vec.action_dim, -1.0, 1.0) for a in self.possible_agents}
         self.state_space = _box(self._vec.state_dim)
 
-    @functools.cache  # noqa: B019  (PettingZoo's API test wants the same object on every call)
+    # The same space object on every call (PettingZoo's API test checks it; seeding a space needs it).
     def observation_space(self, agent):
         return self.observation_spaces[agent]
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent):
         return self.action_spaces[agent]
 

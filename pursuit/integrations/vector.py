@@ -11,6 +11,7 @@ is copied here: the same seed gives the same episodes as the TorchRL env, bit fo
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +54,15 @@ class GameOptions:
     visibility_gate: bool = False
     state: bool = True
     device: str = "cpu"
+
+
+def game_options(values: dict) -> GameOptions:
+    """`GameOptions` from keyword arguments; an unknown one is one line naming the known ones."""
+    known = [f.name for f in dataclasses.fields(GameOptions)]
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise IntegrationError(f"unknown argument(s) {unknown}; the game takes {known}")
+    return GameOptions(**values)
 
 
 def run_config(options: GameOptions):
@@ -113,7 +123,7 @@ class PursuitVecEnv:
     def __init__(self, num_envs: int, options: GameOptions | None = None, *, autoreset: bool = True,
                  agent_info: bool = False, **kwargs):
         if options is None:
-            options = GameOptions(**kwargs)
+            options = game_options(kwargs)
         elif kwargs:
             raise IntegrationError(f"give GameOptions or keyword arguments, not both ({sorted(kwargs)})")
         self.options = options
