@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	# editable_mode=compat: the clone's folder on sys.path, so that Hydra's plugin scan (pkgutil over
 	# the hydra_plugins namespace) finds hydra_plugins/pursuit_sweeper; the default editable finder
 	# imports it but cannot list it.
-	$(PY) -m pip install -q -e ".[dev,export,launchers,sweep]" --config-settings editable_mode=compat
+	$(PY) -m pip install -q -e ".[dev,export,launchers,sweep,pettingzoo,examples]" --config-settings editable_mode=compat
 	touch $(STAMP)
 
 # The main job, ~9 minutes on one core (9.5 measured 2026-12-17, with the setup check): (1) train
@@ -58,7 +58,7 @@ report: $(STAMP)
 		--no-episodes --out $(RECORD)
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check pursuit tests benchmarks launch hydra_plugins
+	$(VENV)/bin/ruff check pursuit tests benchmarks launch hydra_plugins examples
 
 # Two pytest workers, one per core, each test file on one worker (its module fixtures built once):
 # the suite is mostly single-threaded processes, so the second core halves its wall time.
