@@ -40,6 +40,7 @@ _OS_REASONS = {
     errno.EEXIST: "a file stands where a folder is needed",
     errno.EISDIR: "it is a folder, not a file",
     errno.ENOSPC: "no space is left on the device",
+    errno.EDQUOT: "the disk quota is used up",
     errno.ENAMETOOLONG: "the name is too long",
 }
 
@@ -53,6 +54,9 @@ def os_error_line(err: OSError) -> str:
     the path and the fix."""
     reason = _OS_REASONS.get(err.errno, (err.strerror or type(err).__name__).lower())
     where = err.filename if err.filename is not None else "a file"
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):  # permissions are not the problem: space is
+        return (f"cannot write {where}: the disk is full ({reason}); free some space or choose another "
+                f"location")
     return f"cannot write {where}: {reason}; choose a writable location (or fix its permissions)"
 
 

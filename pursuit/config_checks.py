@@ -7,6 +7,9 @@ from pursuit import choices
 from pursuit.config import SCRIPTED_BASELINES, Config, ConfigError, observation_blocks
 from pursuit.env.config import STAGES
 from pursuit.env.layout import BLOCKS, PROFILES
+from pursuit.names import plain_name
+
+MAX_SEED = 2**32 - 1  # numpy.random.seed's largest; torch's and Python's take it too
 
 
 def _choice(cfg, key: str, allowed) -> None:
@@ -89,6 +92,12 @@ def validate(cfg) -> None:
     bad = first_non_finite(cfg)
     if bad is not None:  # NaN and inf pass every comparison below that they should fail
         raise ConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
+    plain_name(cfg.baseline.name, "baseline.name")  # the run folder's and the logs' name
+    if cfg.logger.name is not None:
+        plain_name(cfg.logger.name, "logger.name")
+    if not 0 <= cfg.seed <= MAX_SEED:
+        raise ConfigError(f"seed={cfg.seed} is out of range: it must be 0 to {MAX_SEED} (numpy's seeds are "
+                          f"32-bit); e.g. seed=0")
     if cfg.baseline.name in SCRIPTED_BASELINES:
         raise ConfigError(f"baseline={cfg.baseline.name} is scripted and has nothing to train; "
                           f"evaluate it with pursuit-eval baseline={cfg.baseline.name}")

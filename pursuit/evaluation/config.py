@@ -16,6 +16,7 @@ from omegaconf import MISSING
 
 from pursuit.env.config import EnvConfig
 from pursuit.errors import PursuitError
+from pursuit.names import plain_name
 
 
 class EvalConfigError(PursuitError):
@@ -166,6 +167,7 @@ def suite_settings(suite) -> list[Setting]:
                     raise EvalConfigError(
                         f"suite {suite.name!r}: action delays must be integers >= 0, got {value}"
                     )
+        plain_name(name, "setting")  # its results go to <run>/settings/<name>
         settings.append(Setting(name, value, env, noise, delay))
     return settings
 
@@ -173,9 +175,55 @@ def suite_settings(suite) -> list[Setting]:
 MAX_EPISODES = 65_536
 
 
-def resolve_counts(suite, episodes=None, seeds=None) -> tuple[int, list[int]]:
-    """Episodes per setting per seed and the seed list, after the command-line overrides."""
-    n = int(suite.episodes if episodes is None else episodes)
+MAX_SEED = 2**32 - 1  # numpy's seeds are 32-bit; an env seed is seed_offset + seed
+MAX_N_BOOT = 100_000  # the bootstrap draws [n_boot, episodes] indices: 100,000 x 600 episodes is 0.5 GB
+
+
+def check_seed(value, key: str) -> int:
+    """``value`` as an int in [0, MAX_SEED], else one `EvalConfigError` line naming ``key``."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
+        raise EvalConfigError(f"{key}={value!r} is out of range: a seed is an integer from 0 to {MAX_SEED} "
+                              f"(numpy's seeds are 32-bit); e.g. {key}=0")
+    return value
+
+
+def check_stats(n_boot, confidence, ci="stratified", ddof=0, rng_seed=0, prefix="stats.") -> None:
+    """The bootstrap's settings, each refused in one line outside its range: with no resample
+    (``n_boot`` <= 0) every CI was null without a word, and a confidence outside (0, 1) has no
+    quantile."""
+    if isinstance(n_boot, bool) or not isinstance(n_boot, int) or not 1 <= n_boot <= MAX_N_BOOT:
+        raise EvalConfigError(f"{prefix}n_boot={n_boot!r} must be 1 to {MAX_N_BOOT} bootstrap resamples "
+                              f"(with none there is no confidence interval); e.g. {prefix}n_boot=2000")
+    if not isinstance(confidence, int | float) or not 0.0 < confidence < 1.0:
+        raise EvalConfigError(f"{prefix}confidence={confidence!r} must lie in (0, 1), the interval's "
+                              f"coverage; e.g. {prefix}confidence=0.95")
+    if ci not in ("stratified", "hierarchical"):
+        raise EvalConfigError(f"{prefix}ci={ci!r} is not one of stratified, hierarchical")
+    if not isinstance(ddof, int) or ddof < 0:
+        raise EvalConfigError(f"{prefix}std_ddof={ddof!r} must be an integer >= 0 (0: the population std)")
+    check_seed(rng_seed, f"{prefix}rng_seed")
+
+
+def _seed_list(values, key: str) -> list[int]:
+    """A list of seeds as ints; a value that is not an integer is one line (``seeds=[a]``)."""
+    out = []
+    for value in values:
+        if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+            raise EvalConfigError(f"{key} holds {value!r}, not an integer seed; e.g. {key}=[0,1,2]")
+        try:
+            out.append(int(value))
+        except (TypeError, ValueError):
+            raise EvalConfigError(f"{key} holds {value!r}, not an integer seed; e.g. {key}=[0,1,2]") from None
+    return out
+
+
+def resolve_counts(suite, episodes=None, seeds=None, seed_offset: int = 0) -> tuple[int, list[int]]:
+    """Episodes per setting per seed and the seed list, after the command-line overrides; every env
+    seed (``seed_offset`` + seed) is one numpy accepts."""
+    try:
+        n = int(suite.episodes if episodes is None else episodes)
+    except (TypeError, ValueError):
+        raise EvalConfigError(f"episodes={episodes!r} is not a count; e.g. episodes=20") from None
     if n <= 0:
         raise EvalConfigError(f"episodes must be a positive count, got {n}; e.g. episodes=20")
     if n > MAX_EPISODES:
@@ -186,19 +234,25 @@ def resolve_counts(suite, episodes=None, seeds=None) -> tuple[int, list[int]]:
             f"seeds instead, e.g. episodes=500 seeds=10"
         )
     if seeds is None:
-        seed_list = [int(s) for s in suite.seeds]
+        seed_list = _seed_list(suite.seeds, "suite.seeds")
     elif isinstance(seeds, int) and not isinstance(seeds, bool):
         if seeds <= 0:
             raise EvalConfigError(
                 f"seeds={seeds} must be a positive count (seeds 0..n-1) or a list (seeds=[0,1,2])"
             )
         seed_list = list(range(seeds))
+    elif isinstance(seeds, str | float) or not hasattr(seeds, "__iter__"):
+        raise EvalConfigError(f"seeds={seeds!r} is not a count or a list; e.g. seeds=3 or seeds=[0,1,2]")
     else:
-        seed_list = [int(s) for s in seeds]
+        seed_list = _seed_list(seeds, "seeds")
     if any(s < 0 for s in seed_list):
         raise EvalConfigError(f"seeds {seed_list} must be >= 0 (evaluation seeds count from 0)")
     if not seed_list:
         raise EvalConfigError("seeds is empty; give a count (seeds=3) or a list (seeds=[0,1,2])")
     if len(set(seed_list)) != len(seed_list):
         raise EvalConfigError(f"seeds repeat in {seed_list}; each seed must be distinct")
+    check_seed(seed_offset, "seed_offset")
+    if seed_offset + max(seed_list) > MAX_SEED:
+        raise EvalConfigError(f"seed_offset={seed_offset} + seed {max(seed_list)} is out of range: an env "
+                              f"seed must be <= {MAX_SEED} (numpy's seeds are 32-bit); lower either")
     return n, seed_list

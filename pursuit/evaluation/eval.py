@@ -17,10 +17,17 @@ from pursuit.cli_args import OutputError, os_error_line, print_error
 from pursuit.config import CONF_DIR
 from pursuit.devices import resolve_device
 from pursuit.errors import PursuitError
-from pursuit.evaluation.config import SUITES, EvalConfigError, register_configs
+from pursuit.evaluation.config import (
+    SUITES,
+    EvalAppConfig,
+    EvalConfigError,
+    check_stats,
+    register_configs,
+)
 from pursuit.evaluation.evaluate import evaluate_suite
 from pursuit.evaluation.policies import PolicySource, checkpoint_source, scripted_source
 from pursuit.evaluation.tracker import Tracker
+from pursuit.names import check_override_names, plain_name
 
 
 def _source(cfg) -> PolicySource:
@@ -45,18 +52,42 @@ def _source(cfg) -> PolicySource:
     raise EvalConfigError("nothing to evaluate: give checkpoint=PATH or baseline=apf_pn")
 
 
-def run(cfg, run_dir: Path) -> dict:
+def check_settings(cfg) -> None:
+    """What composition lets through and nothing later checks before it runs: a key the schema lacks
+    (``+foo.bar=1`` ran and ignored it), NaN, names that become paths, the bootstrap's settings,
+    the thread count. Counts and seeds are `resolve_counts`'s."""
+    from pursuit.config_checks import unknown_key
     from pursuit.env.config import first_non_finite
 
+    unknown = unknown_key(cfg, EvalAppConfig)
+    if unknown is not None:
+        hint = f"did you mean {unknown[1]}?" if unknown[1] else "see docs/evaluation.md for the keys"
+        raise EvalConfigError(f"{unknown[0]} is not a pursuit-eval key ({hint}); remove it")
     bad = first_non_finite(cfg)
     if bad is not None:  # before anything runs: NaN passes every range check it should fail
         raise EvalConfigError(f"{bad[0]}={bad[1]} is not a finite number; pass a real value")
+    plain_name(cfg.suite.name, "suite.name")  # the default run folder is outputs/eval/<suite.name>
+    if cfg.method is not None:
+        plain_name(cfg.method, "method")
+    stats = cfg.stats
+    check_stats(stats.n_boot, stats.confidence, stats.ci, stats.std_ddof, stats.rng_seed)
+    if not 0 <= cfg.threads <= MAX_THREADS:
+        raise EvalConfigError(f"threads={cfg.threads} must be 0 (torch's default) to {MAX_THREADS} "
+                              f"intra-op threads; e.g. threads=1")
+
+
+MAX_THREADS = 1024  # torch.set_num_threads takes more, but no machine this runs on has more cores
+
+
+def run(cfg, run_dir: Path) -> dict:
+    check_settings(cfg)
     resolve_device(cfg.device)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     source = _source(cfg)
     if cfg.method:
         source.method = str(cfg.method)
+    plain_name(source.method, "method")  # the tracker's run and the report's files are named by it
     plain = OmegaConf.to_container(cfg, resolve=True)
     tracker = Tracker(
         cfg.tracker, run_dir, f"eval-{source.method}-{cfg.suite.name}", plain, group=source.method
@@ -75,7 +106,9 @@ def run(cfg, run_dir: Path) -> dict:
 
 
 def _precheck(argv: list[str]) -> None:
-    """Errors Hydra would report as a multi-line trace, caught here as one line."""
+    """Errors Hydra would report as a multi-line trace, caught here as one line, and names Hydra
+    would make the run folder from before `run` checks them."""
+    check_override_names(argv, ("suite", "baseline", "suite.name", "method"))
     for arg in argv:
         if arg.startswith("baseline="):
             for name in arg.split("=", 1)[1].split(","):
@@ -96,7 +129,7 @@ def run_app(argv: list[str]) -> int:
 
     try:
         _precheck(argv)
-    except EvalConfigError as err:
+    except PursuitError as err:
         return print_error("pursuit-eval", err)
     register_configs()
 

@@ -255,7 +255,7 @@ def evaluate_suite(
     values. `tracker`, when given, has `log_setting(name, summary, table)` (see
     `pursuit.evaluation.tracker.Tracker`).
     """
-    num_episodes, seed_list = resolve_counts(suite, episodes, seeds)
+    num_episodes, seed_list = resolve_counts(suite, episodes, seeds, seed_offset)
     if suite.profile is not None and suite.profile != source.profile:
         raise EvalConfigError(
             f"suite {suite.name!r} requires observation profile {suite.profile!r} but {source.method} reads "

@@ -17,6 +17,7 @@ from torchrl.envs import EnvBase
 from pursuit.baselines.registry import SCRIPTED as REGISTRY
 from pursuit.baselines.registry import RandomPolicy  # noqa: F401  (re-exported)
 from pursuit.evaluation.config import EvalConfigError
+from pursuit.names import plain_name
 
 
 @dataclass
@@ -74,6 +75,7 @@ def checkpoint_source(path: str, device: str = "cpu") -> PolicySource:
         )
     payload = load_checkpoint(file)
     cfg = config_from_yaml(payload["config"])
+    plain_name(cfg.baseline.name, f"checkpoint {file}: baseline.name")  # names the output folders
     blocks = cfg.baseline.blocks
     profile = list(blocks) if blocks else str(cfg.baseline.profile)
 

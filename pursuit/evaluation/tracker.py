@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pursuit.evaluation.metrics import EPISODE_COLUMNS
+from pursuit.names import inside
 
 
 class Tracker:
@@ -32,6 +33,10 @@ class Tracker:
                 "config": config,
                 "log_env_packages": False,
             }
+        # csv and tensorboard write to <run_dir>/tracker/<name>: a name from a checkpoint or a map
+        # path must not lead outside it
+        folder = Path(run_dir) / "tracker"
+        inside(folder / name, folder, f"the tracker's run name {name!r}")
         self.logger = get_logger(
             cfg.backend, logger_name=str(run_dir / "tracker"), experiment_name=name, **kwargs
         )

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pursuit.names import inside
+
 
 def method_sources(runs) -> dict[str, object]:
     """{method: what `render_episode_artifacts` accepts}: the checkpoint behind a method's
@@ -95,7 +97,7 @@ def curves_section(runs, out_dir: Path, display_name, logs=None) -> list[str]:
         return []
     md = ["## Training curves", ""]
     for method, run_dirs in dirs.items():
-        png = out_dir / f"training_curves_{method}.png"
+        png = inside(out_dir / f"training_curves_{method}.png", out_dir, f"method {method!r}")
         try:
             labels = [f"{display_name(method)} {d.name.removeprefix(method + '_')}" for d in run_dirs]
             plot_training_curves(run_dirs, png, labels=labels)

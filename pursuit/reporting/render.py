@@ -23,7 +23,7 @@ from omegaconf import OmegaConf
 
 from pursuit.cli_args import parse_key_values, run_cli
 from pursuit.errors import PursuitError
-from pursuit.evaluation.config import EnvOverrides, TrackerConfig
+from pursuit.evaluation.config import MAX_SEED, EnvOverrides, TrackerConfig
 from pursuit.reporting.video import render_episode_artifacts
 
 PROG = "pursuit-render"
@@ -54,6 +54,9 @@ def parse_args(argv: list[str]):
     cfg = parse_key_values(RenderAppConfig, argv, RenderAppError, "baseline=apf_pn map=tiny seed=0")
     if bool(cfg.checkpoint) == bool(cfg.baseline):
         raise RenderAppError("give checkpoint=PATH or baseline=apf_pn (exactly one)")
+    if not 0 <= cfg.seed <= MAX_SEED:
+        raise RenderAppError(f"seed={cfg.seed} is out of range: a seed is an integer from 0 to {MAX_SEED} "
+                             f"(numpy's seeds are 32-bit); e.g. seed=0")
     if cfg.max_frames < 2 or cfg.fps < 1:
         raise RenderAppError(f"max_frames must be >= 2 and fps >= 1, got {cfg.max_frames} and {cfg.fps}")
     from pursuit.devices import resolve_device
@@ -70,9 +73,15 @@ def _source(cfg):
     return scripted_source(str(cfg.baseline))
 
 
+def map_label(map_name: str) -> str:
+    """A map's name as a file name: a map file's stem, other characters than letters, digits, '.',
+    '_' and '-' replaced (a map given as a path names no folder)."""
+    return re.sub(r"[^\w.-]", "_", Path(map_name).stem if map_name.endswith(".npz") else map_name).strip(".")
+
+
 def default_out_dir(method: str, map_name: str, seed: int) -> Path:
-    safe_map = re.sub(r"[^\w.-]", "_", Path(map_name).stem if map_name.endswith(".npz") else map_name)
-    return Path("outputs") / "render" / f"{method}_{safe_map}_s{seed}" / time.strftime("%Y-%m-%d_%H-%M-%S")
+    stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
+    return Path("outputs") / "render" / f"{method}_{map_label(map_name)}_s{seed}" / stamp
 
 
 def log_to_tracker(tracker, paths: dict) -> None:
@@ -111,7 +120,7 @@ def run(cfg) -> dict:
         env_overrides=OmegaConf.to_container(cfg.env), deterministic=bool(cfg.deterministic),
         device=cfg.device, video=tuple(cfg.video), fps=int(cfg.fps), max_frames=int(cfg.max_frames),
     )  # fmt: skip
-    tracker = Tracker(cfg.tracker, out, f"render-{source.method}-{map_name}-s{cfg.seed}",
+    tracker = Tracker(cfg.tracker, out, f"render-{source.method}-{map_label(map_name)}-s{cfg.seed}",
                       OmegaConf.to_container(cfg, resolve=True), group=source.method)
     try:
         log_to_tracker(tracker, paths)

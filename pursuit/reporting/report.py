@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pursuit.cli_args import one_line_errors
+from pursuit.cli_args import one_line_errors, print_error
 from pursuit.errors import PursuitError
 from pursuit.evaluation import metrics
-from pursuit.evaluation.config import SUITES
+from pursuit.evaluation.config import MAX_N_BOOT, SUITES
+from pursuit.names import inside, name_problem
 from pursuit.reporting.paired import (
     ordering_rows,
     ordering_table,
@@ -78,13 +79,38 @@ def setting_tables(run_dir: Path, meta: dict | None = None) -> dict:
     return tables
 
 
+def read_meta(meta_file: Path) -> tuple[dict | None, str | None]:
+    """A run's ``eval_meta.json`` and None, or None and why it is not one pursuit-eval writes (not
+    JSON, not an object, a suite, method or setting that is missing or not a plain name: each of
+    these becomes a file name of the report)."""
+    try:
+        meta = json.loads(meta_file.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        return None, f"its eval_meta.json is not JSON ({type(err).__name__}); rerun pursuit-eval there"
+    if not isinstance(meta, dict):
+        kind = type(meta).__name__
+        return None, f"its eval_meta.json holds a {kind}, not an object; rerun pursuit-eval there"
+    settings = meta.get("settings")
+    if not isinstance(settings, list) or not settings:
+        return None, "its eval_meta.json lists no settings; rerun pursuit-eval there"
+    for key, value in [("suite", meta.get("suite")), ("method", meta.get("method"))] + [
+            ("setting", s) for s in settings]:
+        if not isinstance(value, str) or name_problem(value) is not None:
+            return None, f"its eval_meta.json names {key} {value!r}, not a plain name; rerun pursuit-eval"
+    return meta, None
+
+
 def find_runs(paths) -> list[Run]:
     runs = []
     for root in map(Path, paths):
         if not root.exists():
             raise ReportError(f"{root} does not exist; pass evaluation run dirs or a multirun dir")
         for meta_file in sorted(root.rglob("eval_meta.json")):
-            run = Run(meta_file.parent, json.loads(meta_file.read_text()))
+            meta, problem = read_meta(meta_file)
+            if problem is not None:
+                print(f"pursuit-report: skipped {meta_file.parent}: {problem}", file=sys.stderr)
+                continue
+            run = Run(meta_file.parent, meta)
             run.tables = setting_tables(run.path, run.meta)
             if run.tables:
                 runs.append(run)
@@ -171,6 +197,9 @@ def write_report(
     found from the evaluated checkpoints' paths (which exist only where they were trained)."""
     from pursuit.reporting import media as report_media
 
+    if isinstance(n_boot, bool) or not isinstance(n_boot, int) or not 1 <= n_boot <= MAX_N_BOOT:
+        raise ReportError(f"--n-boot {n_boot} must be 1 to {MAX_N_BOOT} bootstrap resamples (with none "
+                          f"there is no confidence interval); e.g. --n-boot 2000")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     runs = find_runs(paths)
@@ -218,7 +247,7 @@ def write_report(
         by_method = results[suite]
         all_series[suite] = sweep_series(by_method)
         fig = plot_sweep(suite, all_series[suite], SWEEP_LABELS.get(suite, "setting"))
-        plots[suite] = out_dir / f"{suite}.png"
+        plots[suite] = inside(out_dir / f"{suite}.png", out_dir, f"suite {suite!r}")
         fig.savefig(plots[suite], dpi=110)
         import matplotlib.pyplot as plt
 
@@ -259,6 +288,8 @@ def _log_to_wandb(out_dir: Path, markdown: Path, plots: dict[str, Path]) -> None
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pursuit-report", description=__doc__.splitlines()[0])
+    # argparse's refusal is a usage block and a line; here it is the line alone, as every command's
+    parser.error = lambda message: sys.exit(print_error("pursuit-report", ReportError(message)))
     parser.add_argument("runs", nargs="+", help="evaluation run dirs or dirs above them (multirun)")
     parser.add_argument("--out", default="report", help="output folder (default: ./report)")
     parser.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples")
@@ -275,7 +306,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--archive", default=None, metavar="DIR", help="also copy each run's episode tables to DIR/<run>"
     )
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:  # --help (0) or the one line above (2), as a return code
+        return int(exit_.code or 0)
     episodes = None
     if not args.no_episodes:
         overrides = {} if args.episode_steps is None else {"max_steps": args.episode_steps}

@@ -33,6 +33,12 @@ def load_trials(sweep_dir: str | Path) -> tuple[str, list[dict]]:
     if not db.is_file():
         raise SweepReportError(f"{sweep_dir} holds no study.db; pass the hydra.sweep.dir of a "
                                f"pursuit_optuna sweep")
+    with db.open("rb") as f:  # opening it would write Optuna's tables into any file SQLite can open
+        header = f.read(16)
+    if header != b"SQLite format 3\x00":
+        what = "empty (0 bytes)" if not header else "not an SQLite database"
+        raise SweepReportError(f"{db} is {what}, not an Optuna study; pass the hydra.sweep.dir of a "
+                               f"pursuit_optuna sweep (the file was left as it is)")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:  # opened once, with the sweeper's retries: a sweep may be creating the file right now
         storage = open_storage(f"sqlite:///{db.resolve()}")

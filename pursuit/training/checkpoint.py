@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import random
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -104,7 +105,30 @@ def load_checkpoint(path: str | Path) -> dict:
     if payload["format"] >= 2 and payload.get("digest") != payload_digest(payload):
         raise CheckpointError(f"checkpoint {path} is corrupted (its content does not match its digest); "
                               f"pick another checkpoint (e.g. an earlier iter_*.pt)")
+    bad = first_non_finite_weight(payload)
+    if bad is not None:  # a valid digest over NaN weights: evaluated, it "timed out" every episode
+        raise CheckpointError(f"checkpoint {path} holds non-finite weights ({bad[0]} has {bad[1]}), so its "
+                              f"policy acts on NaN; pick another checkpoint (e.g. an earlier iter_*.pt)")
     return payload
+
+
+WEIGHT_KEYS = ("policy", "critic", "loss")  # the state dicts a checkpoint's networks load from
+
+
+def first_non_finite_weight(payload: dict) -> tuple[str, str] | None:
+    """The first floating-point tensor of the checkpoint's weights (``policy``, ``critic``,
+    ``loss``) that holds a NaN or an infinity, as (``policy['...']``, "NaN" or "inf"); None when
+    all are finite. The digest cannot see these: it is recomputed over whatever was saved."""
+    for part in WEIGHT_KEYS:
+        state = payload.get(part)
+        if not isinstance(state, dict):
+            continue
+        for name, tensor in state.items():
+            if not (isinstance(tensor, torch.Tensor) and tensor.is_floating_point()):
+                continue
+            if not bool(torch.isfinite(tensor).all()):
+                return f"{part}[{name!r}]", "NaN" if bool(torch.isnan(tensor).any()) else "inf"
+    return None
 
 
 def compatibility_signature(cfg, obs_dim: int, state_dim: int, n_agents: int, action_dim: int) -> dict:
@@ -331,7 +355,44 @@ def restore_training(payload: dict, path, cfg, stored_cfg, compat: dict, loss_mo
     optim.load_state_dict(payload["optimizer"])
     restore_schedule(scheduler, optim, payload["scheduler"], cfg.train.lr)
     curriculum.load_state_dict(payload["curriculum"])
+    note = edited_run_config(path, stored_cfg)
+    if note is not None:
+        print(f"pursuit-train: {note}", file=sys.stderr)
     return payload["iteration"], payload["frames"]
+
+
+def edited_run_config(path, stored_cfg) -> str | None:
+    """A line when the run folder's ``.hydra/config.yaml`` beside the checkpoint differs from the
+    config the checkpoint stores (someone edited it): a resume never reads that file, so which
+    config wins is said rather than left to be guessed. None when it matches or is absent."""
+    from omegaconf import OmegaConf
+
+    path = Path(path)
+    run_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent
+    file = run_dir / ".hydra" / "config.yaml"
+    if not file.is_file():
+        return None
+    wins = ("a resume reads the checkpoint's own config and this command's overrides, never that file; "
+            "pass the change as an override (the keys a resume cannot change are refused)")
+    try:
+        edited = OmegaConf.to_container(OmegaConf.load(file), resolve=True)
+    except Exception:  # noqa: BLE001 - an unreadable edit is still an edit nobody reads
+        return f"{file} is not readable yaml; {wins}"
+    stored = OmegaConf.to_container(stored_cfg, resolve=True)
+    key = _first_difference(edited, stored)
+    if key is None:
+        return None
+    return f"{file} differs from the checkpoint's config at {key}; {wins}"
+
+
+def _first_difference(a, b, prefix: str = "") -> str | None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b), key=str):
+            found = _first_difference(a.get(key), b.get(key), f"{prefix}{key}.")
+            if found is not None:
+                return found
+        return None
+    return None if a == b else prefix.rstrip(".")
 
 
 def continue_run(payload: dict, path, env, collector) -> bool:

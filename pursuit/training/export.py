@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import math
 import sys
 import warnings
 from dataclasses import dataclass
@@ -202,7 +203,8 @@ def check_parity(module_or_path, record: dict) -> float:
                 out = module(*_torch_inputs(record, s))
             return (out[0] if isinstance(out, tuple) else out).numpy()
 
-    return float(max(np.abs(act(s) - record["action"][s]).max() for s in range(len(record["action"]))))
+    # np.max, not max(): Python's max keeps its first value against a later NaN, which hid it
+    return float(np.max([np.abs(act(s) - record["action"][s]).max() for s in range(len(record["action"]))]))
 
 
 # ----- export -----------------------------------------------------------------------------
@@ -327,12 +329,19 @@ def export_actor(checkpoint: str | Path, out_dir: str | Path | None = None, *, o
         meta["outputs"]["next_hidden"] = shape
         meta["hidden_note"] = "zeros at an episode start, then the previous call's next_hidden"
     (out / "export_meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-    worst = max(errors, key=errors.get)
-    if errors[worst] > atol:
-        raise ExportError(f"{worst} actions differ from the torchrl policy by {errors[worst]:.2e} > "
+    worst = parity_failure(errors, atol)
+    if worst is not None:
+        raise ExportError(f"{worst} actions differ from the torchrl policy by {errors[worst]:.2e}, not <= "
                           f"atol={atol}; see {out / 'export_meta.json'}")
     meta["out"] = str(out)
     return meta
+
+
+def parity_failure(errors: dict[str, float], atol: float) -> str | None:
+    """The format whose largest action error is not within ``atol`` (the largest such, a NaN first),
+    or None when all are. ``error > atol`` is False for NaN, which passed a NaN policy's export."""
+    failed = [name for name, error in errors.items() if not error <= atol]
+    return max(failed, key=lambda name: math.inf if math.isnan(errors[name]) else errors[name], default=None)
 
 
 def parse_args(argv: list[str]):

@@ -9,13 +9,41 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.record.loggers import Logger, get_logger
 
+from pursuit.config import ConfigError
 from pursuit.env.keys import LOC, RESIDUAL, SCALE
+from pursuit.names import inside, plain_name
 
 EPISODE_FLAGS = ("success", "clean_success", "collision", "timeout")
 
 
+# Every metric a training batch logs (batch_metrics), besides one reward/<term> per reward term:
+# what train.objective may name.
+METRIC_KEYS = frozenset({
+    "episode/count", "episode/success", "episode/clean_success", "episode/collision", "episode/timeout",
+    "episode/length", "episode/return", "episode/explored_ratio", "env/explored_ratio", "env/nan_actions",
+    *(f"train/{k}" for k in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx",
+                             "clip_fraction", "explained_variance", "ESS", "grad_norm", "critic_grad_norm",
+                             "update_fraction", "skipped_steps", "lr", "actor_learns", "explore_std")),
+    "explore/action_std", "explore/residual", "curriculum/stage", "curriculum/recent_success",
+    "curriculum/gate_tau", "time/frames_per_s", "time/collect_s", "time/update_s", "time/elapsed_s",
+    "frames", "iteration",
+})
+
+
+def check_objective(key: str) -> None:
+    """``train.objective`` names a logged metric; a mistyped one wrote {"value": null} unnoticed."""
+    if key in METRIC_KEYS or (key.startswith("reward/") and len(key) > len("reward/")):
+        return
+    import difflib
+
+    near = difflib.get_close_matches(key, sorted(METRIC_KEYS), n=1)
+    hint = f"did you mean {near[0]}?" if near else "e.g. curriculum/recent_success or episode/success"
+    raise ConfigError(f"train.objective={key!r} is not a metric the run logs ({hint}); see docs/sweeps.md")
+
+
 def run_name(cfg) -> str:
-    return cfg.logger.name or f"{cfg.baseline.name}_s{cfg.seed}"
+    """The run's name in its tracker and, for csv and tensorboard, its log folder: a plain name."""
+    return plain_name(cfg.logger.name or f"{cfg.baseline.name}_s{cfg.seed}", "logger.name")
 
 
 def make_logger(cfg, output_dir: str | Path, extra_config: dict | None = None) -> Logger | None:
@@ -43,7 +71,9 @@ def make_logger(cfg, output_dir: str | Path, extra_config: dict | None = None) -
         from pursuit.extras import require_extra
 
         require_extra("tensorboard", "tensorboard", "logger=tensorboard")
-    logger = get_logger(backend, logger_name=str(Path(output_dir) / backend), experiment_name=name)
+    log_dir = Path(output_dir) / backend
+    inside(log_dir / name, log_dir, f"logger.name={name!r}")  # torchrl writes to log_dir/name
+    logger = get_logger(backend, logger_name=str(log_dir), experiment_name=name)
     logger.log_hparams(_flatten(config))
     return logger
 

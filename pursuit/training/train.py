@@ -35,10 +35,12 @@ from torchrl.modules import set_recurrent_mode
 
 from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
+from pursuit.config import ConfigError
 from pursuit.config_checks import validate
 from pursuit.devices import native_bf16, resolve_device
 from pursuit.errors import PursuitError
 from pursuit.extras import MissingExtraError
+from pursuit.names import check_override_names
 from pursuit.training import checkpoint as ckpt
 from pursuit.training.builders import (
     config_from_yaml,
@@ -50,7 +52,7 @@ from pursuit.training.builders import (
     signature,
 )
 from pursuit.training.curriculum import Curriculum
-from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
+from pursuit.training.logging_utils import Progress, batch_metrics, check_objective, make_logger
 from pursuit.training.lr_schedules import current_lr, lr_factor, step_schedule
 from pursuit.training.models import ResidualCommand
 from pursuit.world.cache import remove_orphan_temp_files
@@ -302,7 +304,14 @@ CONF_DIR = str(CONF_PATH)  # Hydra takes a str; pursuit.config.CONF_DIR is the o
 def _hydra_main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     try:
+        check_run(cfg, Path(hydra_cfg.runtime.output_dir))
         metrics = train(cfg, hydra_cfg.runtime.output_dir)
+    except KeyboardInterrupt:
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            raise
+        line = interrupted_line(Path(hydra_cfg.runtime.output_dir), hydra_cfg.overrides.task)
+        print(f"pursuit-train: {line}", file=sys.stderr)
+        sys.exit(130)  # the shell's code for a run ended by Ctrl-C
     except Exception as exc:
         if hydra_cfg.mode == RunMode.MULTIRUN:
             # A job of a sweep: its launcher records the failure (a search records the trial as
@@ -315,6 +324,36 @@ def _hydra_main(cfg: DictConfig) -> float:
             exit_with(OutputError(os_error_line(exc)))
         raise
     return objective(cfg, metrics, hydra_cfg.runtime.output_dir)
+
+
+def check_run(cfg: DictConfig, output_dir: Path) -> None:
+    """Before a job trains: its objective is a metric the run logs, and a fresh run does not write
+    over another run's checkpoints (a reused hydra.run.dir). Also removes the temp files a run of
+    this folder killed mid-write left (train() does too, but returns early on a finished resume)."""
+    check_objective(cfg.train.objective)
+    remove_orphan_temp_files(output_dir / "checkpoints")
+    held = sorted((output_dir / "checkpoints").glob("*.pt")) if (output_dir / "checkpoints").is_dir() else []
+    if not cfg.train.resume and held:
+        raise ConfigError(f"{output_dir} already holds a run's checkpoints ({held[-1].name}), which a fresh "
+                          f"run would overwrite; continue that run with train.resume={output_dir}, or start "
+                          f"this one in a new folder (hydra.run.dir=...)")
+
+
+def interrupted_line(output_dir: Path, overrides) -> str:
+    """What a Ctrl-C left: the last checkpoint and the command that resumes from it (the run's own
+    overrides, in a new run folder), or that nothing was saved yet."""
+    import shlex
+
+    last = output_dir / "checkpoints" / ckpt.LAST
+    if not last.is_file():
+        return f"interrupted before the first checkpoint: nothing was saved in {output_dir}; rerun to start"
+    try:  # the file a kill mid-save leaves is the previous, whole one (writes are atomic)
+        iteration = torch.load(last, map_location="cpu", weights_only=True).get("iteration", "?")
+    except Exception:  # noqa: BLE001 - the line still names the file
+        iteration = "?"
+    kept = [o for o in overrides if o.lstrip("+").partition("=")[0] not in ("train.resume", "hydra.run.dir")]
+    command = shlex.join(["pursuit-train", *kept, f"train.resume={last}"])
+    return f"interrupted; saved {last} (iteration {iteration}); resume with: {command}"
 
 
 def objective(cfg: DictConfig, metrics: dict, output_dir: str | Path) -> float:
@@ -352,11 +391,28 @@ def _sweep_extra_installed() -> bool:
     return True
 
 
+# Overrides that become paths before a job runs: group options are yaml files Hydra joins to conf/,
+# and the names make the default run folder (outputs/train/<baseline.name>_s<seed>/...).
+PATH_OVERRIDES = ("baseline", "experiment", "logger", "model", "algorithm", "baseline.name", "logger.name")
+
+
+def check_arguments(argv: list[str]) -> None:
+    """What Hydra would act on before the job's own checks: names that leave their folder, an empty
+    run folder (the checkpoints would land in the current folder)."""
+    check_override_names(argv, PATH_OVERRIDES)
+    for arg in argv:
+        key, _, value = arg.lstrip("+").partition("=")
+        if key == "hydra.run.dir" and not value.strip():
+            raise ConfigError("hydra.run.dir= is empty, which would write the run into the current folder; "
+                              "give a folder, e.g. hydra.run.dir=outputs/train/my_run")
+
+
 def main() -> None:
     # With full errors on, Hydra re-raises composition errors (a typo'd key, an unknown
     # baseline) instead of printing several lines and exiting 1; they become one line here.
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
+        check_arguments(sys.argv[1:])
         _hydra_main()
     except Exception as exc:
         if is_bad_input(exc):

@@ -64,6 +64,10 @@ def atomic_torch_save(obj, path: str | os.PathLike) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
         _fsync_dir(path.parent)
+    except OSError as err:
+        if err.filename is None:  # a write to an open file names none: say which file (a full disk)
+            raise OSError(err.errno, err.strerror, str(path)) from err
+        raise
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -7,6 +7,7 @@ Occupancy is a bool tensor indexed [x, y, z]. The map generators live in `pursui
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
@@ -136,15 +137,20 @@ class VoxelMap:
         """Write a plain ``.npz``: occupancy (uint8), voxel size, and metadata as JSON text."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_dir():  # before the temp file, which the failed rename would leave behind
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
         tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(
-            tmp,
-            format_version=np.array(FORMAT_VERSION),
-            occupancy=self.occupancy.numpy().astype(np.uint8),
-            voxel_size=np.array(self.voxel_size),
-            meta=np.array(json.dumps(self.meta)),
-        )
-        os.replace(tmp, path)
+        try:
+            np.savez_compressed(
+                tmp,
+                format_version=np.array(FORMAT_VERSION),
+                occupancy=self.occupancy.numpy().astype(np.uint8),
+                voxel_size=np.array(self.voxel_size),
+                meta=np.array(json.dumps(self.meta)),
+            )
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> VoxelMap:
@@ -161,6 +167,12 @@ class VoxelMap:
                 missing = {"occupancy", "voxel_size", "meta"} - set(data.files)
                 if missing:
                     raise MapFormatError(f"map file {path} lacks {sorted(missing)}; {fix}")
+                # A file without the entry predates it and is read as version 1.
+                has = "format_version" in data.files
+                version = np.asarray(data["format_version"] if has else FORMAT_VERSION)
+                if version.ndim or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
+                    raise MapFormatError(f"map file {path} is format_version {version}, but this version "
+                                         f"reads {FORMAT_VERSION}; {fix}")
                 occ = data["occupancy"]
                 voxel_size = float(data["voxel_size"])
                 meta = json.loads(str(data["meta"]))
