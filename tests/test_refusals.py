@@ -20,7 +20,8 @@ from tests.test_bad_input import _in_process, one_line
 from tests.test_export import save_untrained_checkpoint
 
 TINY = ["+experiment=tiny", "logger=csv", "train.progress=false"]
-EVAL = ["baseline=apf_pn", "episodes=1", "seeds=1", "env.map=tiny", "env.max_steps=20", "tracker.backend=none"]
+EVAL = ["baseline=apf_pn", "episodes=1", "seeds=1", "env.map=tiny", "env.max_steps=20",
+        "tracker.backend=none"]
 
 
 def train_main_rc(monkeypatch, argv) -> int:
@@ -154,7 +155,8 @@ def test_eval_render_export_and_release_refuse_nan_weights(nan_run, tmp_path, mo
         capsys.readouterr()
         rc = _in_process(main, argv, monkeypatch, prog)
         refused(capsys, rc, "non-finite weights", "policy['")
-    assert not (tmp_path / "release" / "last.pt").exists() and not (tmp_path / "export" / "actor.onnx").exists()
+    assert not (tmp_path / "release" / "last.pt").exists()
+    assert not (tmp_path / "export" / "actor.onnx").exists()
 
 
 def test_a_nan_parity_error_fails_the_export(tmp_path, monkeypatch):
@@ -207,7 +209,8 @@ def test_eval_arguments_that_raised_are_one_line(arg, fragment, tmp_path, capsys
 def test_render_seed_out_of_range_is_one_line(tmp_path, capsys):
     from pursuit.reporting.render import main
 
-    refused(capsys, main(["baseline=apf_pn", "map=tiny", "seed=-1", f"out={tmp_path}"]), "seed=-1 is out of range")
+    rc = main(["baseline=apf_pn", "map=tiny", "seed=-1", f"out={tmp_path}"])
+    refused(capsys, rc, "seed=-1 is out of range")
 
 
 @pytest.fixture
@@ -243,7 +246,7 @@ def test_report_n_boot_outside_its_range_is_one_line(n_boot, eval_dirs, tmp_path
             "n-boot")
 
 
-def test_ctrl_c_during_training_is_one_line_naming_the_checkpoint_and_the_resume(tmp_path, monkeypatch, capsys):
+def test_ctrl_c_in_training_is_one_line_naming_the_checkpoint_and_the_resume(tmp_path, monkeypatch, capsys):
     """It was a 34-line KeyboardInterrupt traceback."""
     from pursuit.training import checkpoint
 

@@ -176,6 +176,7 @@ MAX_EPISODES = 65_536
 
 
 MAX_SEED = 2**32 - 1  # numpy's seeds are 32-bit; an env seed is seed_offset + seed
+MAX_SEEDS = 10_000  # evaluation seeds of one run
 MAX_N_BOOT = 100_000  # the bootstrap draws [n_boot, episodes] indices: 100,000 x 600 episodes is 0.5 GB
 
 
@@ -240,6 +241,9 @@ def resolve_counts(suite, episodes=None, seeds=None, seed_offset: int = 0) -> tu
             raise EvalConfigError(
                 f"seeds={seeds} must be a positive count (seeds 0..n-1) or a list (seeds=[0,1,2])"
             )
+        if seeds > MAX_SEEDS:  # each seed is a batch of its own: more are hours, not a larger batch
+            raise EvalConfigError(f"seeds={seeds} is out of range: at most {MAX_SEEDS} seeds; give more "
+                                  f"episodes a seed instead, e.g. episodes=500 seeds=10")
         seed_list = list(range(seeds))
     elif isinstance(seeds, str | float) or not hasattr(seeds, "__iter__"):
         raise EvalConfigError(f"seeds={seeds!r} is not a count or a list; e.g. seeds=3 or seeds=[0,1,2]")

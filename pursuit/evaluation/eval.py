@@ -137,7 +137,7 @@ def run_app(argv: list[str]) -> int:
     def app(cfg: DictConfig) -> None:
         try:  # caught here, or Hydra logs a second "Error executing job" line
             run(cfg, Path(HydraConfig.get().runtime.output_dir))
-        except PursuitError as err:
+        except (PursuitError, OmegaConfBaseException) as err:  # the latter: a mistyped env.<key> merged
             sys.exit(print_error("pursuit-eval", err))
         except OSError as err:
             sys.exit(print_error("pursuit-eval", OutputError(os_error_line(err))))
