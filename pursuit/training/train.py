@@ -35,12 +35,10 @@ from torchrl.modules import set_recurrent_mode
 
 from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
-from pursuit.config import ConfigError
 from pursuit.config_checks import validate
 from pursuit.devices import native_bf16, resolve_device
 from pursuit.errors import PursuitError
 from pursuit.extras import MissingExtraError
-from pursuit.names import check_override_names
 from pursuit.training import checkpoint as ckpt
 from pursuit.training.builders import (
     config_from_yaml,
@@ -52,9 +50,10 @@ from pursuit.training.builders import (
     signature,
 )
 from pursuit.training.curriculum import Curriculum
-from pursuit.training.logging_utils import Progress, batch_metrics, check_objective, make_logger
+from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
 from pursuit.training.lr_schedules import current_lr, lr_factor, step_schedule
 from pursuit.training.models import ResidualCommand
+from pursuit.training.run_checks import check_arguments, check_run, interrupted_line
 from pursuit.world.cache import remove_orphan_temp_files
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -326,36 +325,6 @@ def _hydra_main(cfg: DictConfig) -> float:
     return objective(cfg, metrics, hydra_cfg.runtime.output_dir)
 
 
-def check_run(cfg: DictConfig, output_dir: Path) -> None:
-    """Before a job trains: its objective is a metric the run logs, and a fresh run does not write
-    over another run's checkpoints (a reused hydra.run.dir). Also removes the temp files a run of
-    this folder killed mid-write left (train() does too, but returns early on a finished resume)."""
-    check_objective(cfg.train.objective)
-    remove_orphan_temp_files(output_dir / "checkpoints")
-    held = sorted((output_dir / "checkpoints").glob("*.pt")) if (output_dir / "checkpoints").is_dir() else []
-    if not cfg.train.resume and held:
-        raise ConfigError(f"{output_dir} already holds a run's checkpoints ({held[-1].name}), which a fresh "
-                          f"run would overwrite; continue that run with train.resume={output_dir}, or start "
-                          f"this one in a new folder (hydra.run.dir=...)")
-
-
-def interrupted_line(output_dir: Path, overrides) -> str:
-    """What a Ctrl-C left: the last checkpoint and the command that resumes from it (the run's own
-    overrides, in a new run folder), or that nothing was saved yet."""
-    import shlex
-
-    last = output_dir / "checkpoints" / ckpt.LAST
-    if not last.is_file():
-        return f"interrupted before the first checkpoint: nothing was saved in {output_dir}; rerun to start"
-    try:  # the file a kill mid-save leaves is the previous, whole one (writes are atomic)
-        iteration = torch.load(last, map_location="cpu", weights_only=True).get("iteration", "?")
-    except Exception:  # noqa: BLE001 - the line still names the file
-        iteration = "?"
-    kept = [o for o in overrides if o.lstrip("+").partition("=")[0] not in ("train.resume", "hydra.run.dir")]
-    command = shlex.join(["pursuit-train", *kept, f"train.resume={last}"])
-    return f"interrupted; saved {last} (iteration {iteration}); resume with: {command}"
-
-
 def objective(cfg: DictConfig, metrics: dict, output_dir: str | Path) -> float:
     """The number the app returns, what a sweep maximises: ``train.objective``, a metric of the
     run's last iteration (NaN when the run did not log it, which a search records as failed);
@@ -389,22 +358,6 @@ def _sweep_extra_installed() -> bool:
     except ImportError:
         return False
     return True
-
-
-# Overrides that become paths before a job runs: group options are yaml files Hydra joins to conf/,
-# and the names make the default run folder (outputs/train/<baseline.name>_s<seed>/...).
-PATH_OVERRIDES = ("baseline", "experiment", "logger", "model", "algorithm", "baseline.name", "logger.name")
-
-
-def check_arguments(argv: list[str]) -> None:
-    """What Hydra would act on before the job's own checks: names that leave their folder, an empty
-    run folder (the checkpoints would land in the current folder)."""
-    check_override_names(argv, PATH_OVERRIDES)
-    for arg in argv:
-        key, _, value = arg.lstrip("+").partition("=")
-        if key == "hydra.run.dir" and not value.strip():
-            raise ConfigError("hydra.run.dir= is empty, which would write the run into the current folder; "
-                              "give a folder, e.g. hydra.run.dir=outputs/train/my_run")
 
 
 def main() -> None:
