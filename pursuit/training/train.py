@@ -55,6 +55,7 @@ from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
 from pursuit.training.lr_schedules import current_lr, lr_factor, step_schedule
 from pursuit.training.models import ResidualCommand
 from pursuit.training.row_storage import RowGatherStorage
+from pursuit.training.run_checks import check_arguments, check_run, interrupted_line
 from pursuit.world.cache import remove_orphan_temp_files
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -308,7 +309,14 @@ CONF_DIR = str(CONF_PATH)  # Hydra takes a str; pursuit.config.CONF_DIR is the o
 def _hydra_main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     try:
+        check_run(cfg, Path(hydra_cfg.runtime.output_dir))
         metrics = train(cfg, hydra_cfg.runtime.output_dir)
+    except KeyboardInterrupt:
+        if hydra_cfg.mode == RunMode.MULTIRUN:
+            raise
+        line = interrupted_line(Path(hydra_cfg.runtime.output_dir), hydra_cfg.overrides.task)
+        print(f"pursuit-train: {line}", file=sys.stderr)
+        sys.exit(130)  # the shell's code for a run ended by Ctrl-C
     except Exception as exc:
         if hydra_cfg.mode == RunMode.MULTIRUN:
             # A job of a sweep: its launcher records the failure (a search records the trial as
@@ -363,6 +371,7 @@ def main() -> None:
     # baseline) instead of printing several lines and exiting 1; they become one line here.
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
+        check_arguments(sys.argv[1:])
         _hydra_main()
     except Exception as exc:
         if is_bad_input(exc):
