@@ -155,7 +155,8 @@ class ChaseStartConfig:
     step its team first saw the evader. 0: every episode is a spawn (the paper's)."""
 
     fraction: float = 0.0
-    pool_size: int = 256  # a 256-sub-env rollout of the prior: ~1,000 steps at Stage 5 (benchmarks/chase_starts.py)
+    # a 256-sub-env rollout of the prior: ~1,000 steps at Stage 5 (benchmarks/chase_starts.py)
+    pool_size: int = 256
 
 
 @dataclass

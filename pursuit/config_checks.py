@@ -131,7 +131,8 @@ def validate(cfg) -> None:
     _choice(cfg, "model.prior_form", choices.PRIOR_FORMS)
     _choice(cfg, "model.prior", choices.PRIORS)
     if not 0.0 <= cfg.model.prior_pn_gain < 2.0:
-        raise ConfigError(f"model.prior_pn_gain={cfg.model.prior_pn_gain}: proportional navigation's N must be "
+        raise ConfigError(f"model.prior_pn_gain={cfg.model.prior_pn_gain}: proportional navigation's N "
+                          "must be "
                           "in [0, 2) (a velocity command is stable for 0 < N < 2; 1 is APF+PN's)")
     _choice(cfg, "model.action_likelihood", choices.ACTION_LIKELIHOODS)
     _positive(cfg, "model.residual_scale")
@@ -214,7 +215,8 @@ def validate(cfg) -> None:
     _positive(cfg, "train.curriculum.stage_frames", allow_zero=True)
     chase = cfg.train.chase_starts
     if not 0.0 <= chase.fraction <= 1.0:
-        raise ConfigError(f"train.chase_starts.fraction={chase.fraction} must be a share in [0, 1] (0: no chase starts)")
+        raise ConfigError(f"train.chase_starts.fraction={chase.fraction} must be a share in [0, 1] "
+                          "(0: no chase starts)")
     _positive(cfg, "train.chase_starts.pool_size")
     mix = cfg.train.evader_geodesic_fraction
     if mix is not None and not 0.0 <= mix <= 1.0:

@@ -25,7 +25,8 @@ from pursuit.training.models import make_actor
 ENV = OmegaConf.structured(EnvConfig)
 LITE = PROFILES["lite"]
 BARE = {"prior_yaw_gain": 0.0, "prior_brake": False}
-S = {name: masked_slice(LITE, name) for name in ("target_dp", "target_dv", "self_v", "guidance", "mode", "delay")}
+S = {name: masked_slice(LITE, name)
+     for name in ("target_dp", "target_dv", "self_v", "guidance", "mode", "delay")}
 
 
 def seen_crossing(batch: int = 1):

@@ -81,9 +81,10 @@ def make_intercept_prior(env_config, model_config, blocks) -> InterceptPrior:
                ("delay", "delay"))}
     missing = [name for name, s in slices.items() if s is None]
     if missing:
-        raise ValueError(f"the intercepting prior reads the target Δp, Δv, own velocity, mode and delay blocks; "
-                         f"the observation {list(blocks)} lacks some ({missing})")
-    return InterceptPrior(*args, **slices, pn_gain=float(model_config.get("prior_pn_gain", PN_GAIN)), **kwargs)
+        raise ValueError("the intercepting prior reads the target Δp, Δv, own velocity, mode and delay "
+                         f"blocks; the observation {list(blocks)} lacks some ({missing})")
+    gain = float(model_config.get("prior_pn_gain", PN_GAIN))
+    return InterceptPrior(*args, **slices, pn_gain=gain, **kwargs)
 
 
 def make_intercept_policy(env_config, blocks, model_config) -> TensorDictModule:

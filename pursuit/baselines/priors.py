@@ -6,7 +6,8 @@ tracked. Each is also a scripted baseline of the same name (baselines/registry.p
 
 from __future__ import annotations
 
-from pursuit.baselines.guidance import GuidancePrior, make_prior as make_guidance_prior
+from pursuit.baselines.guidance import GuidancePrior
+from pursuit.baselines.guidance import make_prior as make_guidance_prior
 from pursuit.baselines.intercept import make_intercept_prior
 
 PRIORS = {"guidance": make_guidance_prior, "intercept": make_intercept_prior}

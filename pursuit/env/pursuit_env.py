@@ -337,7 +337,9 @@ class PursuitEnv(EnvBase):
             mask = tensordict.get("_reset").reshape(self.num_envs)
         if self._state is None or mask is None or bool(mask.all()):
             block = self.spawn_block or self.num_envs
-            self._state = self._spawn(block) if self.spawn_block is None else self.game.spawn(block, self._rng)
+            # Evaluation's repeated blocks spawn plainly; a training env may start some mid-chase.
+            plain = self.spawn_block is not None
+            self._state = self.game.spawn(block, self._rng) if plain else self._spawn(block)
             if block != self.num_envs:  # blocks of the same episodes (see repeat_spawns)
                 self._state = self._state[torch.arange(self.num_envs, device=self.device) % block]
             obs, critic_state = self.game.observe(self._state)

@@ -103,7 +103,8 @@ def episode_metrics(data) -> dict[str, float]:
         if flag in info.keys():
             metrics[f"episode/{flag}"] = _mean(info.get(flag))
     if "success" in info.keys():
-        metrics["episode/captures_per_M_frames"] = 1e6 * float(info.get("success").sum()) / max(1, done.numel())
+        captures = float(info.get("success").sum())
+        metrics["episode/captures_per_M_frames"] = 1e6 * captures / max(1, done.numel())
     if "chase_start" in info.keys():
         chase = info.get("chase_start").reshape(-1)
         metrics["episode/chase_starts"] = float(chase.sum())
