@@ -12,7 +12,8 @@ re-run: jobs whose outputs are complete are not launched again. Layout under ROO
 
     train/<baseline>/seed<s>/          one pursuit-train job (checkpoints/last.pt, logs, .hydra/)
     eval/<suite>/<baseline>/seed<s>/   pursuit-eval of that checkpoint on that suite
-    eval/<suite>/<scripted>/           a scripted baseline on that suite: apf_pn, apf_pn_g, guidance
+    eval/<suite>/<scripted>/           a scripted baseline on that suite: apf_pn, apf_pn_g, guidance,
+                                       intercept
     report/                            pursuit-report over eval/
 """
 
@@ -30,9 +31,10 @@ from pursuit.config import CONF_DIR  # the package's one definition
 from pursuit.evaluation.config import SUITES  # SPEC §9, in report order
 
 LEARNED = ("ours_lite", "full_obs", "euclidean", "local_no_gate", "ctde_mappo")  # SPEC §8, trained
-# SPEC §8, evaluated only: the paper's local APF+PN, APF+PN+G on the geodesic guidance, and GUIDANCE,
-# the residual actors' prior every learned row is read against (SPEC §9).
-SCRIPTED = ("apf_pn", "apf_pn_g", "guidance")
+# SPEC §8, evaluated only: the paper's local APF+PN, APF+PN+G on the geodesic guidance, GUIDANCE,
+# the residual actors' prior every learned row is read against (SPEC §9), and INTERCEPT, the
+# intercepting prior (model.prior=intercept).
+SCRIPTED = ("apf_pn", "apf_pn_g", "guidance", "intercept")
 LAUNCHERS = ("basic", "joblib", "submitit_local", "submitit_slurm")
 DEFAULT_ROOT = "runs/paper"
 DEFAULT_SEEDS = 3

@@ -37,7 +37,7 @@ LAUNCHER_CLASS = {"submitit_local": "LocalLauncher", "joblib": "JoblibLauncher"}
 
 def paper_name(method: str) -> str:
     return {"ours_lite": "OURS-LITE", "ctde_mappo": "CTDE MAPPO", "apf_pn": "APF+PN", "apf_pn_g": "APF+PN+G",
-            "guidance": "GUIDANCE"}[method]
+            "guidance": "GUIDANCE", "intercept": "INTERCEPT"}[method]
 
 
 def run_paper(*argv) -> int:
@@ -97,7 +97,7 @@ def test_every_checkpoint_and_scripted_baseline_is_evaluated_on_every_suite(grid
                 assert Path(meta["source"]["checkpoint"]) == trained.resolve()
                 assert (meta["method"], meta["suite"], meta["episodes"]) == (baseline, suite, 2)
                 assert (run / "summary.json").is_file()
-        for name in paper.SCRIPTED:  # APF+PN, APF+PN+G and GUIDANCE
+        for name in paper.SCRIPTED:  # APF+PN, APF+PN+G, GUIDANCE and INTERCEPT
             scripted = root / "eval" / suite / name / "summary.json"
             assert scripted.is_file() == SCRIPTED[launcher]
             if SCRIPTED[launcher]:
@@ -178,7 +178,7 @@ def test_only_missing_and_unfinished_jobs_are_launched(grids, tmp_path, capsys):
     assert "skipped ours_lite/seed1: training not finished (iteration 1)" in out
     sweeps = [line for line in out.splitlines() if line.startswith("would run:")]
     assert "checkpoint=ctde_mappo/seed0,ours_lite/seed0 suite=main" in sweeps[0]
-    assert "baseline=apf_pn,apf_pn_g,guidance suite=main" in sweeps[1]  # the scripted rows in one sweep
+    assert "baseline=apf_pn,apf_pn_g,guidance,intercept suite=main" in sweeps[1]  # the scripted rows in one sweep
 
 
 @given(st.sets(st.tuples(st.integers(0, 4), st.integers(0, 5)), max_size=30))
