@@ -45,9 +45,9 @@ def seen_crossing(batch: int = 1):
 
 
 def test_it_leads_a_target_crossing_the_line_of_sight_by_pns_rule():
-    """v = 8 x (1, 0, 0) + N x lateral((0, 5, 0)) = (8, 5, 0) m/s, N = 1; the v_y bound (4 m/s)
-    scales it along itself to (6.4, 4, 0), i.e. (0.8, 1, 0) of the bounds. GUIDANCE flies (1, 0, 0):
-    at the target's last position."""
+    """v = 8 r_hat + N x lateral((0, 5, 0)) = (8, 5, 0) m/s, r_hat = (1, 0, 0), N = 1; the v_y
+    bound (4 m/s) scales it along itself to (6.4, 4, 0), i.e. (0.8, 1, 0) of the bounds. GUIDANCE
+    flies (1, 0, 0): at the target's last position."""
     td = seen_crossing()
     lead = make_intercept_policy(ENV, LITE, BARE)(td.clone())["agents", "action"]
     expected = torch.tensor([0.8, 1.0, 0.0, 0.0]).expand(1, N_AGENTS, 4)
@@ -57,6 +57,19 @@ def test_it_leads_a_target_crossing_the_line_of_sight_by_pns_rule():
     # The gain scales the lead: N = 0.5 -> (8, 2.5, 0) m/s, inside the bounds.
     half = make_intercept_policy(ENV, LITE, {**BARE, "prior_pn_gain": 0.5})(td.clone())["agents", "action"]
     torch.testing.assert_close(half, torch.tensor([1.0, 2.5 / 4.0, 0.0, 0.0]).expand(1, N_AGENTS, 4))
+
+
+def test_while_seen_it_flies_the_line_of_sight_not_the_geodesic_leg():
+    """Seen now, the straight line of sight is free: PN flies r_hat (body x) at full speed even where
+    the guidance's leg bends away (body y); GUIDANCE follows the leg."""
+    td = seen_crossing()
+    obs = td["agents", "observation"]
+    obs[..., S["target_dv"]] = 0.0
+    obs[..., S["guidance"]] = torch.tensor([0.0, 1.0, 0.0])
+    lead = make_intercept_policy(ENV, LITE, BARE)(td.clone())["agents", "action"]
+    torch.testing.assert_close(lead, torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(1, N_AGENTS, 4))
+    chase = make_guidance_policy(ENV, LITE, BARE)(td.clone())["agents", "action"]
+    torch.testing.assert_close(chase, torch.tensor([0.0, 1.0, 0.0, 0.0]).expand(1, N_AGENTS, 4))
 
 
 def test_the_lead_cancels_the_line_of_sights_rotation_from_a_moving_pursuer():

@@ -3,25 +3,25 @@
 GUIDANCE flies the geodesic first leg to the pursuer's own last sighting: against an evader that
 flees along the map's shortest paths it arrives where the evader was (0.04 success against the
 geodesic evader on development seed 100, where APF+PN+G, which leads the target, scores 0.30).
-This prior keeps GUIDANCE's geodesic guidance, its scaling to the bounds and its braking, and adds
-APF+PN's lead while the pursuer sees the target, by APF+PN+G's rule for when it leads (tracking,
-the ``mode`` channel, and a sighting fresher than ``fresh_sighting`` of the memory horizon, the
-``delay`` channel):
+This prior keeps GUIDANCE's geodesic guidance, its scaling to the bounds and its braking, and flies
+APF+PN's proportional navigation while the pursuer sees the target, by APF+PN+G's rule (its PN
+command and its test for "seen": tracking, the ``mode`` channel, with a sighting fresher than
+``fresh_sighting`` of the memory horizon, the ``delay`` channel):
 
-    v = v_max * g + lateral(v_own) + N * lateral(v_rel)        (seen now)
+    v = v_max * r_hat + lateral(v_own) + N * lateral(v_rel)    (seen now: APF+PN's PN)
     v = v_max * g                                              (otherwise: GUIDANCE's command,
                                                                 to the last sighting or the frontier)
 
-where ``lateral`` removes the component along the line of sight r (the ``target_dp`` block) and
-``v_rel`` is the last-known evader velocity minus the pursuer's own (``target_dv``). The lateral
-terms cancel the rotation of the line of sight, APF+PN's velocity-form PN (baselines/apf_pn.py);
-with N = 1 they add the evader's own velocity across the line of sight, so the pursuer flies a
-constant-bearing course. The gain is APF+PN's (N = 1, its stated rule: a velocity command with an
-immediate response is stable for 0 < N < 2), never chosen by score. The command is then scaled
-along its own direction to fit the body-frame bounds and braked on the pursuer's LiDAR exactly as
-GUIDANCE's is. Every channel it reads is in the 50-D OURS-LITE profile, so it needs no
-communication and a residual actor can start from it (``model.prior=intercept``). A project
-addition: the paper has no such row.
+where r is the line of sight (the ``target_dp`` block), ``lateral`` removes the component along it,
+and ``v_rel`` is the last-known evader velocity minus the pursuer's own (``target_dv``). While the
+evader is seen the line of sight is free, so the straight line replaces the geodesic leg; the
+lateral terms cancel the rotation of the line of sight (with N = 1 they add the evader's own
+velocity across it, a constant-bearing course). The gain is APF+PN's (N = 1, its stated rule: a
+velocity command with an immediate response is stable for 0 < N < 2), never chosen by score. The
+command is then scaled along its own direction to fit the body-frame bounds and braked on the
+pursuer's LiDAR exactly as GUIDANCE's is. Every channel it reads is in the 50-D OURS-LITE profile,
+so it needs no communication and a residual actor can start from it (``model.prior=intercept``).
+A project addition: the paper has no such row.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ FRESH_SIGHTING = 0.05  # APF+PN's: a delay channel below this counts as "seen no
 
 
 class InterceptPrior(GuidancePrior):
-    """`GuidancePrior` with PN lead while the target is seen; ``target``, ``target_vel``,
+    """`GuidancePrior` flying APF+PN's PN while the target is seen; ``target``, ``target_vel``,
     ``own_vel``, ``mode`` and ``delay`` are the slices of those blocks in the observation."""
 
     def __init__(self, guidance: slice, max_speed, *, target: slice, target_vel: slice, own_vel: slice,
@@ -65,8 +65,8 @@ class InterceptPrior(GuidancePrior):
         # Where the planner has no path (g = 0) the command stays zero, as GUIDANCE's does.
         seen = ((observation[..., self.mode] > 0.5) & (observation[..., self.delay] < self.fresh_sighting)
                 & (g.abs().sum(-1, keepdim=True) > 0))
-        lead = torch.where(seen, lateral(v_own) + self.pn_gain * lateral(v_rel), 0.0)
-        v = g * self.bound[0] + lead
+        pn = self.bound[0] * r_hat + lateral(v_own) + self.pn_gain * lateral(v_rel)
+        v = torch.where(seen, pn, g * self.bound[0])
         scale = (self.bound / v.abs().clamp_min(1e-6)).amin(-1, keepdim=True).clamp(max=1.0)
         yaw = (self.yaw_gain * torch.atan2(g[..., 1:2], g[..., 0:1])).clamp(-1.0, 1.0)
         return torch.cat([v * scale / self.bound, yaw], -1)
