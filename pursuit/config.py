@@ -157,6 +157,9 @@ class ChaseStartConfig:
     fraction: float = 0.0
     # a 256-sub-env rollout of the prior: ~1,000 steps at Stage 5 (benchmarks/chase_starts.py)
     pool_size: int = 256
+    # Steps a chase-start episode may run from its snapshot before it is cut (a truncation, its
+    # return bootstrapped); null: to env.max_steps from the original spawn, as any episode.
+    max_steps: int | None = None
 
 
 @dataclass

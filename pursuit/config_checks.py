@@ -218,6 +218,8 @@ def validate(cfg) -> None:
         raise ConfigError(f"train.chase_starts.fraction={chase.fraction} must be a share in [0, 1] "
                           "(0: no chase starts)")
     _positive(cfg, "train.chase_starts.pool_size")
+    if chase.max_steps is not None:
+        _positive(cfg, "train.chase_starts.max_steps")
     mix = cfg.train.evader_geodesic_fraction
     if mix is not None and not 0.0 <= mix <= 1.0:
         raise ConfigError(f"train.evader_geodesic_fraction={mix} must be a share in [0, 1] or null "

@@ -128,3 +128,33 @@ def test_a_rollout_without_sightings_is_one_clear_error(monkeypatch):
     monkeypatch.setattr(sensing, "line_of_sight", lambda a, b: torch.zeros(a.shape[:-1], dtype=torch.bool))
     with pytest.raises(ChaseStartError, match="train.chase_starts.pool_size"):
         snapshot_pool(env, lambda obs: torch.zeros(*obs.shape[:-1], 4), 10, 5, seed=0)
+
+
+def test_a_chase_limit_cuts_chase_starts_alone():
+    """train.chase_starts.max_steps=3: a chase start is truncated 3 steps after its snapshot (its
+    step count + 3), not terminated; a plain spawn keeps env.max_steps."""
+    cfg = _cfg("train.chase_starts.max_steps=3")
+    pool = build_pool(cfg, 1, "cpu")
+    env = make_env(cfg, 8, "cpu", training=True)
+    env.base_env.set_chase_starts(pool, 0.5, 3)
+    env.set_seed(2)
+    td = env.reset()
+    state = env.base_env.state
+    chase = state.chase.clone()
+    assert bool(chase.any()) and bool((~chase).any())
+    assert torch.equal(state.step_limit[chase], (state.step[chase] + 3).clamp(max=int(cfg.env.max_steps)))
+    assert bool((state.step_limit[~chase] == int(cfg.env.max_steps)).all())
+    hold = torch.zeros(8, 4, 4)
+    ended_at = torch.full((8,), -1)
+    for t in range(3):
+        td.set(ACTION, hold)
+        td = env.step(td)
+        done = td.get(("next", "done")).reshape(-1)
+        truncated = td.get(("next", "truncated")).reshape(-1)
+        ended_at = torch.where(done & (ended_at < 0), t, ended_at)
+        if t == 2:
+            cut = chase & (ended_at == 2)
+            assert bool(truncated[cut].all())
+        td = td.get("next")
+    # Every chase start has ended by its third step (captured, crashed or cut); plain ones rarely.
+    assert bool((ended_at[chase] >= 0).all())

@@ -170,6 +170,7 @@ class Game:
             crashed_ever=torch.zeros(num, dtype=torch.bool, device=dev),
             episode_return=torch.zeros(num, device=dev),
             chase=torch.zeros(num, dtype=torch.bool, device=dev),
+            step_limit=torch.full((num,), self.cfg.max_steps, dtype=torch.int32, device=dev),
             batch_size=[num],
         )
 
@@ -379,6 +380,7 @@ class Game:
                 crashed_ever=s.crashed_ever | crash.any(-1),
                 episode_return=s.episode_return,
                 chase=s.chase,
+                step_limit=s.step_limit,
                 batch_size=s.batch_size,
             )
             guidance = self.guidance(new)
@@ -414,7 +416,7 @@ class Game:
             n_alive0 = alive0.sum(-1).clamp(min=1)
             team_reward = rew["reward"].sum(-1) / n_alive0
             new.episode_return = s.episode_return + team_reward
-            truncated = (step >= cfg.max_steps) & ~terminated
+            truncated = (step >= s.step_limit.clamp(max=cfg.max_steps)) & ~terminated
         events = {
             "capture": capture,
             "in_capture_radius": (dist <= self.capture_radius) & alive0,

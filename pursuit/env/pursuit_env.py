@@ -139,6 +139,7 @@ class PursuitEnv(EnvBase):
         # Training only (set_chase_starts): snapshots a share of the reset sub-envs start from.
         self.chase_pool: GameState | None = None
         self.chase_fraction = 0.0
+        self.chase_max_steps: int | None = None
         self._make_specs()
 
     # ----- public helpers -------------------------------------------------------------------
@@ -172,12 +173,16 @@ class PursuitEnv(EnvBase):
             raise EnvConfigError(f"repeat_spawns needs a divisor of {self.num_envs} sub-envs, got {block}")
         self.spawn_block = block
 
-    def set_chase_starts(self, pool: GameState | None, fraction: float) -> None:
+    def set_chase_starts(self, pool: GameState | None, fraction: float, max_steps: int | None = None) -> None:
         """Training only: each sub-env a reset spawns starts, with probability ``fraction``, from a
         state drawn uniformly from ``pool`` instead (its episode marked ``chase``, its return
-        counted from there; `pursuit.training.chase_starts` takes the snapshots). None or 0: plain
-        spawns, and the env's random stream is what it was without the option. Not part of
-        :meth:`episode_state`; evaluation never sets it."""
+        counted from there; `pursuit.training.chase_starts` takes the snapshots), cut after
+        ``max_steps`` steps from the snapshot when given (a truncation, never past env.max_steps).
+        None or 0: plain spawns, and the env's random stream is what it was without the option.
+        Not part of :meth:`episode_state`; evaluation never sets it."""
+        if max_steps is not None and int(max_steps) < 1:
+            raise EnvConfigError(f"the chase-start step limit must be >= 1 step or null, got {max_steps}")
+        self.chase_max_steps = None if max_steps is None else int(max_steps)
         if pool is not None and pool.batch_size[0] == 0:
             raise EnvConfigError("chase starts need a non-empty pool of snapshots")
         if not 0.0 <= float(fraction) <= 1.0:
@@ -208,7 +213,10 @@ class PursuitEnv(EnvBase):
         pick = torch.randint(self.chase_pool.batch_size[0], (num,), generator=self._rng, device=dev)
         idx = chase.nonzero().squeeze(-1)
         if idx.numel():
-            fresh[idx] = self.chase_pool[pick[idx]]
+            starts = self.chase_pool[pick[idx]]
+            if self.chase_max_steps is not None:
+                starts.step_limit = (starts.step + self.chase_max_steps).clamp(max=self.config.max_steps)
+            fresh[idx] = starts
         return fresh
 
     @property
@@ -229,6 +237,8 @@ class PursuitEnv(EnvBase):
         game = {k: v.to(self.device) for k, v in saved["game"].items()}
         # Checkpoints before chase starts (2026-12-24) hold no chase flags: none of theirs is one.
         game.setdefault("chase", torch.zeros(self.num_envs, dtype=torch.bool, device=self.device))
+        game.setdefault("step_limit", torch.full((self.num_envs,), self.config.max_steps, dtype=torch.int32,
+                                                 device=self.device))
         self._state = GameState(**game, batch_size=[self.num_envs], device=self.device)
         self._last_obs = saved["last_obs"].to(self.device)
         self._last_critic_state = saved["last_critic_state"].to(self.device)

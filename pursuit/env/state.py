@@ -39,6 +39,9 @@ class GameState:
     # bool [E]: the episode began mid-chase, from a snapshot of the prior's own rollout (training
     # only: PursuitEnv.set_chase_starts); its training gate stays open.
     chase: torch.Tensor
+    # int32 [E]: the step count at which the episode is cut (truncated): env.max_steps, or less
+    # for a chase start with a chase limit (train.chase_starts.max_steps).
+    step_limit: torch.Tensor
 
 
 def state_bytes_per_env(state: GameState) -> int:

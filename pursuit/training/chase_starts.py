@@ -97,4 +97,5 @@ def set_chase_starts(env, cfg, stage: int, device) -> None:
     when ``train.chase_starts.fraction`` is 0."""
     fraction = float(cfg.train.chase_starts.fraction)
     if fraction > 0:
-        env.base_env.set_chase_starts(build_pool(cfg, stage, device), fraction)
+        env.base_env.set_chase_starts(build_pool(cfg, stage, device), fraction,
+                                      cfg.train.chase_starts.get("max_steps"))
