@@ -6,7 +6,9 @@ Composes the training config (``+experiment=paper_cpu`` unless overrides say oth
 the chase-start pool at the run's start stage as training does (pursuit/training/chase_starts.py)
 and prints the time it took, the snapshots' episode steps (how far into an episode the prior's
 team first sees the evader), their explored ratios and the distance from the nearest pursuer to
-the evader.
+the evader. Then it flies the prior greedily from every snapshot (ungated, as evaluation flies it)
+until each chase ends and prints how they ended and the chase lengths of its captures: the rule's
+input for ``train.chase_starts.max_steps`` (docs/training.md).
 """
 
 from __future__ import annotations
@@ -17,8 +19,42 @@ import time
 import torch
 from hydra import compose, initialize_config_dir
 
+from pursuit.baselines.priors import make_prior
+from pursuit.config import observation_blocks
+from pursuit.env.keys import ACTION, OBS
+from pursuit.training.builders import make_env, set_stage
 from pursuit.training.chase_starts import build_pool
 from pursuit.training.train import CONF_DIR
+
+
+@torch.no_grad()
+def fly_chases(cfg, pool, stage: int) -> dict:
+    """The prior flown greedily from as many snapshots as the pool holds (drawn from it, as training
+    draws them) until each episode ends: outcome counts and the steps from snapshot to capture."""
+    n = pool.batch_size[0]
+    env = make_env(cfg, n, "cpu", training=False)
+    env.base_env.set_evader_mix(cfg.train.evader_geodesic_fraction)
+    set_stage(env, stage)
+    env.base_env.set_chase_starts(pool, 1.0)
+    env.set_seed(12345)
+    prior = make_prior(cfg.env, cfg.model, observation_blocks(cfg))
+    td = env.reset()  # every sub-env from a snapshot drawn from the pool
+    start = env.base_env.state.step.clone()
+    ended = torch.zeros(n, dtype=torch.bool)
+    outcome = {"success": 0, "collision": 0, "timeout": 0}
+    lengths = []
+    while not bool(ended.all()):
+        td.set(ACTION, prior.command(td.get(OBS)))
+        td = env.step(td)
+        info = td.get(("next", "info"))
+        done = td.get(("next", "done")).reshape(-1) & ~ended
+        for key in outcome:
+            outcome[key] += int((info.get(key).reshape(-1) & done).sum())
+        captured = info.get("success").reshape(-1) & done
+        lengths += (env.base_env.state.step[captured] - start[captured]).tolist()
+        ended |= done
+        td = td.get("next")
+    return {"outcome": outcome, "capture_steps": torch.tensor(lengths, dtype=torch.float32)}
 
 
 def main() -> None:
@@ -42,6 +78,13 @@ def main() -> None:
                          ("nearest pursuer (m)", near)):
         lo, mid, hi = torch.quantile(values.float(), q).tolist()
         print(f"  {name:20s} p10 {lo:8.2f}  median {mid:8.2f}  p90 {hi:8.2f}")
+    start = time.perf_counter()
+    chases = fly_chases(cfg, pool, stage)
+    out, steps = chases["outcome"], chases["capture_steps"]
+    print(f"the prior from each snapshot ({time.perf_counter() - start:.1f} s): {out}")
+    if steps.numel():
+        lo, mid, hi = torch.quantile(steps, q).tolist()
+        print(f"  steps from snapshot to capture: p10 {lo:.0f}  median {mid:.0f}  p90 {hi:.0f}")
 
 
 if __name__ == "__main__":
