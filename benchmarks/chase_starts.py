@@ -66,7 +66,8 @@ def main() -> None:
         cfg = compose("config", overrides=overrides)
     stage = int(cfg.train.curriculum.start_stage)
     start = time.perf_counter()
-    pool = build_pool(cfg, stage, "cpu")
+    counts: dict = {}
+    pool = build_pool(cfg, stage, "cpu", counts)
     seconds = time.perf_counter() - start
     q = torch.tensor([0.1, 0.5, 0.9])
     steps = pool.step.float()
@@ -74,6 +75,8 @@ def main() -> None:
     print(f"pool of {pool.batch_size[0]} snapshots at stage {stage} in {seconds:.1f} s "
           f"(prior {cfg.model.prior}, evader {cfg.env.evader_policy}, "
           f"geodesic share {cfg.train.evader_geodesic_fraction})")
+    print(f"  episodes of the rollout: {counts} (sighted: the team saw the evader before the episode "
+          f"ended or ran {cfg.env.max_steps} steps)")
     for name, values in (("episode step", steps), ("explored ratio", pool.explored_ratio),
                          ("nearest pursuer (m)", near)):
         lo, mid, hi = torch.quantile(values.float(), q).tolist()

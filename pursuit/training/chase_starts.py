@@ -35,11 +35,13 @@ class ChaseStartError(ValueError):
 
 
 @torch.no_grad()
-def snapshot_pool(env, prior_command, size: int, max_steps: int, seed: int) -> GameState:
+def snapshot_pool(env, prior_command, size: int, max_steps: int, seed: int,
+                  counts: dict | None = None) -> GameState:
     """``size`` game states [size] of ``env`` (a `TransformedEnv` over an ungated `PursuitEnv`,
     as its actor reads it): each the state of one episode on the step its team first saw the
     evader, flown by ``prior_command`` (observation -> action). Episodes that end or pass
-    ``max_steps`` without a sighting are dropped and respawned."""
+    ``max_steps`` without a sighting are dropped and respawned; ``counts`` (optional) receives how
+    many episodes reached a sighting, ended before one, or ran out of steps without one."""
     base = env.base_env
     env.set_seed(seed)
     td = env.reset()
@@ -60,6 +62,11 @@ def snapshot_pool(env, prior_command, size: int, max_steps: int, seed: int) -> G
             if count >= size:
                 break
         restart = seen | done | (steps >= max_steps)
+        if counts is not None:
+            counts["sighted"] = counts.get("sighted", 0) + int(take.sum())
+            counts["ended_unseen"] = counts.get("ended_unseen", 0) + int((done & ~seen).sum())
+            ran_out = ~done & ~seen & (steps >= max_steps)
+            counts["never_seen"] = counts.get("never_seen", 0) + int(ran_out.sum())
         td = td.get("next").clone()
         if bool(restart.any()):
             td.set("_reset", restart.reshape(*td.batch_size, 1))
@@ -76,7 +83,7 @@ def snapshot_pool(env, prior_command, size: int, max_steps: int, seed: int) -> G
     return pool
 
 
-def build_pool(cfg, stage: int, device) -> GameState:
+def build_pool(cfg, stage: int, device, counts: dict | None = None) -> GameState:
     """The chase-start pool of ``cfg.train.chase_starts`` at ``stage``: the actor's prior on an
     ungated copy of the training env (``make_env(..., training=False)``: the same map,
     observation and evader, its geodesic share included)."""
@@ -87,7 +94,7 @@ def build_pool(cfg, stage: int, device) -> GameState:
     prior = make_prior(cfg.env, cfg.model, observation_blocks(cfg)).to(device)
     try:
         return snapshot_pool(env, prior.command, int(chase.pool_size), int(cfg.env.max_steps),
-                             seed=int(cfg.seed) * SEED_STRIDE + stage)
+                             seed=int(cfg.seed) * SEED_STRIDE + stage, counts=counts)
     finally:
         env.close()
 
