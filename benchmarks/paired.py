@@ -17,9 +17,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from pursuit.cli_args import one_line_errors
 from pursuit.errors import PursuitError
 from pursuit.evaluation import metrics
+from pursuit.front_door import run_command
 from pursuit.reporting.report import setting_tables
 
 
@@ -64,7 +64,7 @@ def main() -> None:
     parser.add_argument("reference")
     parser.add_argument("--setting", default=None, help="one setting only (default: every shared one)")
     args = parser.parse_args()
-    sys.exit(one_line_errors("paired.py", lambda: report(args)))
+    sys.exit(run_command("paired.py", lambda: report(args)))
 
 
 if __name__ == "__main__":

@@ -27,14 +27,17 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+from pursuit.baselines import registry
 from pursuit.config import CONF_DIR  # the package's one definition
+from pursuit.errors import PursuitError
 from pursuit.evaluation.config import SUITES  # SPEC §9, in report order
+from pursuit.front_door import run_command
 
-LEARNED = ("ours_lite", "full_obs", "euclidean", "local_no_gate", "ctde_mappo")  # SPEC §8, trained
-# SPEC §8, evaluated only: the paper's local APF+PN, APF+PN+G on the geodesic guidance, GUIDANCE,
-# the residual actors' prior every learned row is read against (SPEC §9), and INTERCEPT, the
-# intercepting prior (model.prior=intercept).
-SCRIPTED = ("apf_pn", "apf_pn_g", "guidance", "intercept")
+# The grid's rows, from pursuit.baselines.registry: the paper's trained baselines (SPEC §8), and
+# the scripted ones evaluated only (the paper's local APF+PN, APF+PN+G on the geodesic guidance,
+# GUIDANCE, the residual actors' prior every learned row is read against (SPEC §9), INTERCEPT).
+LEARNED = tuple(name for name, b in registry.LEARNED.items() if b.paper_row)
+SCRIPTED = tuple(name for name, b in registry.SCRIPTED.items() if b.paper_grid)
 LAUNCHERS = ("basic", "joblib", "submitit_local", "submitit_slurm")
 DEFAULT_ROOT = "runs/paper"
 DEFAULT_SEEDS = 3
@@ -50,7 +53,7 @@ EVAL_SUBDIR = "${hydra:runtime.choices.suite}/${checkpoint}"
 SCRIPTED_SUBDIR = "${hydra:runtime.choices.suite}/${hydra:runtime.choices.baseline}"
 
 
-class LaunchError(ValueError):
+class LaunchError(PursuitError):
     """Bad arguments or an output folder the grid cannot use; the message names the fix."""
 
 
@@ -415,14 +418,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     command = argv[0]
     os.environ.setdefault("WANDB_SILENT", "true")
-    try:
+    code = 0
+
+    def body() -> None:
+        nonlocal code
         opts = parse_args(command, argv[1:])
         if opts["launcher"]:
             launcher_override(opts["launcher"])  # an unknown launcher fails before any work
-        return COMMANDS[command](opts)
-    except LaunchError as exc:
-        print(f"paper_{command}: {exc}", file=sys.stderr)
-        return 2
+        code = COMMANDS[command](opts)
+
+    return run_command(f"paper_{command}", body) or code
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ from pathlib import Path
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from pursuit.baselines.registry import SCRIPTED
 from pursuit.env.config import EnvConfig
 from pursuit.env.layout import PROFILES
 from pursuit.errors import PursuitError
@@ -38,10 +37,6 @@ CONF_DIR = _conf_dir()  # the one definition; apps, launchers and tests import i
 
 class ConfigError(PursuitError):
     """A config value that is well typed but not allowed; the message names the key and the fix."""
-
-
-# Baselines whose conf/baseline file exists for pursuit-eval, with no learned part (SPEC §8).
-SCRIPTED_BASELINES = tuple(SCRIPTED)  # pursuit.baselines.registry: nothing to train
 
 
 @dataclass

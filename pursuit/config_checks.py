@@ -4,7 +4,8 @@
 from __future__ import annotations
 
 from pursuit import choices
-from pursuit.config import SCRIPTED_BASELINES, Config, ConfigError, observation_blocks
+from pursuit.baselines.registry import SCRIPTED
+from pursuit.config import Config, ConfigError, observation_blocks
 from pursuit.env.config import STAGES
 from pursuit.env.layout import BLOCKS, PROFILES
 from pursuit.names import plain_name
@@ -98,7 +99,7 @@ def validate(cfg) -> None:
     if not 0 <= cfg.seed <= MAX_SEED:
         raise ConfigError(f"seed={cfg.seed} is out of range: it must be 0 to {MAX_SEED} (numpy's seeds are "
                           f"32-bit); e.g. seed=0")
-    if cfg.baseline.name in SCRIPTED_BASELINES:
+    if cfg.baseline.name in SCRIPTED:  # pursuit.baselines.registry: nothing to train
         raise ConfigError(f"baseline={cfg.baseline.name} is scripted and has nothing to train; "
                           f"evaluate it with pursuit-eval baseline={cfg.baseline.name}")
     _choice(cfg, "baseline.profile", PROFILES)

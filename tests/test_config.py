@@ -43,12 +43,49 @@ def test_baseline_matches_spec_row(name):
 
 
 def test_every_baseline_file_is_known_or_a_config_only_ablation():
+    from pursuit.baselines.registry import SCRIPTED
+
     files = {p.stem for p in (Path(CONF) / "baseline").glob("*.yaml")}
     assert set(SPEC_BASELINES) <= files
-    for extra in files - set(SPEC_BASELINES) - set(pc.SCRIPTED_BASELINES):
+    for extra in files - set(SPEC_BASELINES) - set(SCRIPTED):
         cfg = make(f"baseline={extra}")
         checks.validate(cfg)
         assert cfg.baseline.name == extra
+
+
+def test_the_baseline_registry_and_the_baseline_configs_say_the_same():
+    """One entry per conf/baseline yaml and one yaml per entry (but the code-only RANDOM), each
+    composing to the entry's profile or blocks, guidance, and (learned) credit, loss and critic."""
+    from pursuit.baselines.registry import LEARNED, SCRIPTED, baselines
+
+    files = {p.stem for p in (Path(CONF) / "baseline").glob("*.yaml")}
+    assert files == {n for n, b in baselines().items() if getattr(b, "config_file", True)}
+    assert not set(LEARNED) & set(SCRIPTED)
+    for name, entry in baselines().items():
+        if name not in files:
+            continue
+        cfg = make(f"baseline={name}")
+        assert cfg.baseline.name == name and cfg.env.guidance == entry.guidance, name
+        if entry.__class__.__name__ == "LearnedBaseline" and entry.blocks is not None:
+            assert tuple(cfg.baseline.blocks) == entry.blocks, name
+        else:
+            assert cfg.baseline.blocks is None and cfg.baseline.profile == entry.profile, name
+        if name in LEARNED:
+            checks.validate(cfg)
+            assert (cfg.env.credit, cfg.algorithm.name, cfg.algorithm.critic) == (
+                entry.credit, entry.algorithm, entry.critic), name
+    # the registry's learned paper rows are SPEC §8's, typed out above
+    assert [n for n, b in LEARNED.items() if b.paper_row] == list(SPEC_BASELINES)
+
+
+def test_the_registry_names_the_papers_rows_in_its_order():
+    from pursuit.baselines.registry import PAPER_ORDERINGS, display_name, paper_rows
+    from pursuit.reporting.tables import PAPER_MAIN, method_order
+
+    assert [display_name(n) for n in paper_rows()] == list(PAPER_MAIN)
+    assert method_order(["zz", "apf_pn", "guidance", "ctde_mappo", "ours_lite"]) == [
+        "ours_lite", "ctde_mappo", "apf_pn", "guidance", "zz"]
+    assert {n for pair in PAPER_ORDERINGS for n in pair} <= set(paper_rows())
 
 
 @pytest.mark.parametrize("name", ["apf_pn", "apf_pn_g", "guidance"])
@@ -200,7 +237,8 @@ def test_one_registry_of_scripted_baselines_drives_the_config_the_evaluation_and
 
     assert set(SCRIPTED) >= {"apf_pn", "guidance"}
     for name, entry in SCRIPTED.items():
-        assert name in pc.SCRIPTED_BASELINES  # training refuses it
+        with pytest.raises(pc.ConfigError, match="is scripted"):  # training refuses it
+            checks.validate(make(f"baseline={name}") if name != "random" else make("baseline.name=random"))
         source = scripted_source(name)
         assert source.method == name and source.profile == entry.profile
         assert display_name(name) == entry.display

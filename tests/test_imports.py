@@ -64,7 +64,8 @@ def test_no_import_circles():
 # import nothing of the pipeline; `pursuit.config` is the Hydra schema over the env's config and
 # `pursuit.config_checks` its range checks.
 LAYERS = {
-    "pursuit": 0, "pursuit.errors": 0, "pursuit.cli_args": 0, "pursuit.devices": 0, "pursuit.extras": 0,
+    "pursuit": 0, "pursuit.errors": 0, "pursuit.front_door": 0, "pursuit.cli_args": 0,
+    "pursuit.devices": 0, "pursuit.extras": 0,
     "pursuit.choices": 0,
     "pursuit.world": 1,
     "pursuit.env": 2, "pursuit.transforms": 2, "pursuit.baselines": 2,

@@ -6,17 +6,14 @@ without Hydra).
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import OmegaConf
 
-from pursuit.cli_args import OutputError, os_error_line, print_error
 from pursuit.config import CONF_DIR
 from pursuit.devices import resolve_device
-from pursuit.errors import PursuitError
 from pursuit.evaluation.config import (
     SUITES,
     EvalAppConfig,
@@ -27,6 +24,7 @@ from pursuit.evaluation.config import (
 from pursuit.evaluation.evaluate import evaluate_suite
 from pursuit.evaluation.policies import PolicySource, checkpoint_source, scripted_source
 from pursuit.evaluation.tracker import Tracker
+from pursuit.front_door import run_hydra
 from pursuit.names import check_override_names, plain_name
 
 
@@ -149,47 +147,14 @@ def _precheck(argv: list[str]) -> None:
                     raise EvalConfigError(f"unknown suite {name!r}; use one of {', '.join(known)}")
 
 
-def run_app(argv: list[str]) -> int:
-    import hydra
-    from hydra.core.hydra_config import HydraConfig
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
-    try:
-        _precheck(argv)
-    except PursuitError as err:
-        return print_error("pursuit-eval", err)
+def _precheck_and_register(argv: list[str]) -> None:
+    _precheck(argv)
     register_configs()
 
-    @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="eval")
-    def app(cfg: DictConfig) -> None:
-        try:  # caught here, or Hydra logs a second "Error executing job" line
-            run(cfg, Path(HydraConfig.get().runtime.output_dir))
-        except (PursuitError, OmegaConfBaseException) as err:  # the latter: a mistyped env.<key> merged
-            sys.exit(print_error("pursuit-eval", err))
-        except OSError as err:
-            sys.exit(print_error("pursuit-eval", OutputError(os_error_line(err))))
 
-    # Hydra prints its own errors over several lines and exits 1; with full errors it re-raises them,
-    # and every bad input becomes one line with exit code 2.
-    old_argv, old_full = sys.argv, os.environ.get("HYDRA_FULL_ERROR")
-    sys.argv = [old_argv[0] if old_argv else "pursuit-eval", *argv]
-    os.environ["HYDRA_FULL_ERROR"] = "1"
-    try:
-        app()
-    except (HydraException, OmegaConfBaseException, PursuitError) as err:
-        return print_error("pursuit-eval", err)
-    except OSError as err:  # Hydra's own output folder, before the job runs
-        return print_error("pursuit-eval", OutputError(os_error_line(err)))
-    except SystemExit as exit_:
-        return int(exit_.code or 0)
-    finally:
-        sys.argv = old_argv
-        if old_full is None:
-            os.environ.pop("HYDRA_FULL_ERROR", None)
-        else:
-            os.environ["HYDRA_FULL_ERROR"] = old_full
-    return 0
+def run_app(argv: list[str]) -> int:
+    """The app on ``argv`` through the front door: bad input prints one line and returns 2."""
+    return run_hydra("pursuit-eval", CONF_DIR, "eval", run, argv, precheck=_precheck_and_register)
 
 
 def main(argv: list[str] | None = None) -> int:

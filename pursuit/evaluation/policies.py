@@ -14,8 +14,10 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from pursuit.baselines.registry import SCRIPTED as REGISTRY
-from pursuit.baselines.registry import RandomPolicy  # noqa: F401  (re-exported)
+from pursuit.baselines.registry import (
+    SCRIPTED,
+    RandomPolicy,  # noqa: F401  (re-exported)
+)
 from pursuit.evaluation.config import EvalConfigError
 from pursuit.names import plain_name
 
@@ -35,9 +37,6 @@ class PolicySource:
         return self.config.env
 
 
-SCRIPTED = tuple(REGISTRY)  # the scripted policies' names (pursuit.baselines.registry)
-
-
 def scripted_config(name: str, profile: str = "full") -> DictConfig:
     """A run config (pursuit.config.Config defaults) for a policy that needs no training."""
     from pursuit.config import Config
@@ -50,12 +49,12 @@ def scripted_config(name: str, profile: str = "full") -> DictConfig:
 
 def scripted_source(name: str) -> PolicySource:
     """A scripted baseline of the registry (pursuit.baselines.registry) as a policy source."""
-    if name not in REGISTRY:
+    if name not in SCRIPTED:
         raise EvalConfigError(
             f"baseline={name} is not a scripted policy ({', '.join(SCRIPTED)}); "
             "evaluate a trained one with checkpoint=PATH"
         )
-    entry = REGISTRY[name]
+    entry = SCRIPTED[name]
     cfg = scripted_config(name, entry.profile)
     cfg.env.guidance = entry.guidance
     return PolicySource(name, entry.profile, cfg, lambda env, env_cfg: entry.make(env, env_cfg, cfg),

@@ -6,6 +6,7 @@ A pure function of the gathered ``results``, like `pursuit.reporting.tables`.
 
 from __future__ import annotations
 
+from pursuit.baselines.registry import PAPER_ORDERINGS  # the paper's (higher, lower) pairs
 from pursuit.evaluation import metrics
 from pursuit.reporting.tables import PAPER_MAIN, display_name, method_order
 
@@ -89,20 +90,6 @@ def paired_verdicts(rows: list[dict], suite: str = "main") -> list[str]:
         out.append(f"{suite}/{r['setting']}: {word} on the same {d['pairs']} spawns (success "
                    f"{_signed(d)}, collision {_signed(r['collision'])}; {r['runs']} run(s))")
     return out
-
-
-# The paper's Stage-5 table orders the learned methods OURS-LITE > FULL OBS > EUCLIDEAN >
-# LOCAL-NO-GATE > CTDE MAPPO by success. Each claim read here is one adjacent pair of that order,
-# plus OURS-LITE above LOCAL-NO-GATE (the gate, the paper's central ablation) and CTDE MAPPO
-# lowest read against OURS-LITE; (higher, lower) in the paper's reading.
-PAPER_ORDERINGS = (
-    ("ours_lite", "full_obs"),
-    ("full_obs", "euclidean"),
-    ("euclidean", "local_no_gate"),
-    ("local_no_gate", "ctde_mappo"),
-    ("ours_lite", "local_no_gate"),
-    ("ours_lite", "ctde_mappo"),
-)
 
 
 def ordering_rows(results: dict, suite: str = "main", *, n_boot: int = 2000,

@@ -21,9 +21,10 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from pursuit.cli_args import parse_key_values, run_cli
+from pursuit.cli_args import parse_key_values
 from pursuit.errors import PursuitError
 from pursuit.evaluation.config import MAX_SEED, EnvOverrides, TrackerConfig
+from pursuit.front_door import run_command
 from pursuit.reporting.video import render_episode_artifacts
 
 PROG = "pursuit-render"
@@ -135,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         paths = run(parse_args(args))
         return "wrote " + ", ".join(str(p) for p in paths.values())
 
-    return run_cli(PROG, __doc__, argv, body)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return run_command(PROG, lambda: f"{PROG}: {body(argv)}", doc=__doc__, argv=argv)
 
 
 if __name__ == "__main__":

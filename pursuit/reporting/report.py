@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pursuit.cli_args import one_line_errors, print_error
 from pursuit.errors import PursuitError
 from pursuit.evaluation import metrics
 from pursuit.evaluation.config import MAX_N_BOOT, SUITES
+from pursuit.front_door import print_error, run_command
 from pursuit.names import inside, name_problem
 from pursuit.reporting.paired import (
     ordering_rows,
@@ -325,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"wrote {report.markdown} ({len(report.plots)} plots) and {report.marl_eval}"])
         return line + (f"\narchived {len(archived)} runs in {args.archive}" if archived else "")
 
-    return one_line_errors("pursuit-report", body)
+    return run_command("pursuit-report", body)
 
 
 if __name__ == "__main__":

@@ -15,8 +15,8 @@ import math
 import sys
 from pathlib import Path
 
-from pursuit.cli_args import one_line_errors
 from pursuit.errors import PursuitError
+from pursuit.front_door import run_command
 
 
 class SweepReportError(PursuitError):
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         md, png = write_sweep_report(args.sweep_dir, args.out)
         return f"pursuit-sweep: wrote {md} and {png}"
 
-    return one_line_errors("pursuit-sweep", body)
+    return run_command("pursuit-sweep", body)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import re
 
 import numpy as np
 
-from pursuit.baselines.registry import SCRIPTED
+from pursuit.baselines import registry
 from pursuit.evaluation import metrics
 
 # SPEC §9, the paper's Stage-5 table: (mean, std) over 3 seeds x 500 episodes.
@@ -57,13 +57,8 @@ PAPER_SPEED_OURS_LITE = {7.0: 0.907, 10.0: 0.790}  # success at the sweep's ends
 PAPER_ZEROSHOT_NOTE = (
     "paper, density 0.24, OURS-LITE: about 0.61 success, collision < 0.40, 350-450 avg steps"
 )
-METHOD_NAMES = {
-    "ours_lite": "OURS-LITE",
-    "full_obs": "FULL OBS",
-    "euclidean": "EUCLIDEAN",
-    "local_no_gate": "LOCAL-NO-GATE",
-    "ctde_mappo": "CTDE MAPPO",
-    **{name: b.display for name, b in SCRIPTED.items()},  # pursuit.baselines.registry
+# Method names of the report that are no baseline of pursuit.baselines.registry (which names those).
+EXTRA_METHOD_NAMES = {
     # EUCLIDEAN's prior: GUIDANCE on straight-line guidance, the row EUCLIDEAN is read against
     # (`pursuit-eval baseline=guidance env.guidance=euclidean method=guidance_euclidean`)
     "guidance_euclidean": "GUIDANCE (Euclidean)",
@@ -85,14 +80,13 @@ SWEEP_LABELS = {
 
 
 def display_name(method: str) -> str:
-    return METHOD_NAMES.get(method, method)
+    return EXTRA_METHOD_NAMES.get(method) or registry.display_name(method)
 
 
 def method_order(methods) -> list[str]:
-    paper = list(PAPER_MAIN)
-    return sorted(
-        methods, key=lambda m: (paper.index(display_name(m)) if display_name(m) in paper else 99, m)
-    )
+    """The paper's rows in its order (pursuit.baselines.registry.paper_rows), then the rest by name."""
+    paper = registry.paper_rows()
+    return sorted(methods, key=lambda m: (paper.index(m) if m in paper else 99, m))
 
 
 def sweep_x(value: str) -> float:

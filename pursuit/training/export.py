@@ -34,9 +34,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from pursuit.cli_args import parse_key_values, run_cli
+from pursuit.cli_args import parse_key_values
 from pursuit.env.keys import ACTION, HIDDEN, OBS
 from pursuit.errors import PursuitError
+from pursuit.front_door import run_command
 
 PROG = "pursuit-export"
 TANH_LIMIT = 1.0 - torch.finfo(torch.float32).resolution  # torchrl's safe tanh clamps at this
@@ -390,7 +391,8 @@ def main(argv: list[str] | None = None) -> int:
         return (f"wrote {meta['out']}/actor.pt, actor.pt2 and actor.onnx ({meta['model']}, "
                 f"{meta['observation']['dim']}-D observation); max |action - torchrl| {errors}")
 
-    return run_cli(PROG, __doc__, argv, body, missing_extra="export")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return run_command(PROG, lambda: f"{PROG}: {body(argv)}", doc=__doc__, argv=argv, missing_extra="export")
 
 
 if __name__ == "__main__":

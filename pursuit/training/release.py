@@ -31,8 +31,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from pursuit.cli_args import parse_key_values, run_cli
+from pursuit.cli_args import parse_key_values
 from pursuit.errors import PursuitError
+from pursuit.front_door import run_command
 from pursuit.training.checkpoint import LAST, load_checkpoint, release_copy
 from pursuit.training.climb import climb, format_climb, log_scalars
 
@@ -187,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{c['frames'] / 1e6:.2f} M frames){', eval_main_summary.json' if done['summary'] else ''} "
                 f"and {done['series']} log series")
 
-    return run_cli(PROG, __doc__, argv, body)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return run_command(PROG, lambda: f"{PROG}: {body(argv)}", doc=__doc__, argv=argv)
 
 
 if __name__ == "__main__":

@@ -15,30 +15,26 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import sys
 import time
 from pathlib import Path
 
-import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
-from hydra.errors import HydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig
-from omegaconf.errors import OmegaConfBaseException
 from torchrl.collectors import Collector
 from torchrl.data import ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import set_recurrent_mode
 
-from pursuit.cli_args import OutputError, is_pursuit_error, os_error_line, print_error
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config_checks import validate
 from pursuit.devices import autocast, resolve_device, resolve_update_dtype
 from pursuit.errors import PursuitError
 from pursuit.extras import MissingExtraError
+from pursuit.front_door import run_hydra
 from pursuit.training import checkpoint as ckpt
 from pursuit.training.builders import (
     config_from_yaml,
@@ -305,30 +301,18 @@ def seed_everything(seed: int) -> None:
 CONF_DIR = str(CONF_PATH)  # Hydra takes a str; pursuit.config.CONF_DIR is the one definition
 
 
-@hydra.main(version_base=None, config_path=CONF_DIR, config_name="config")
-def _hydra_main(cfg: DictConfig) -> float:
-    hydra_cfg = HydraConfig.get()
+def run_job(cfg: DictConfig, output_dir: Path) -> float:
+    """One job of the app: check the run folder, train, return the objective (what a sweep reads)."""
     try:
-        check_run(cfg, Path(hydra_cfg.runtime.output_dir))
-        metrics = train(cfg, hydra_cfg.runtime.output_dir)
+        check_run(cfg, output_dir)
+        metrics = train(cfg, output_dir)
     except KeyboardInterrupt:
+        hydra_cfg = HydraConfig.get()
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise
-        line = interrupted_line(Path(hydra_cfg.runtime.output_dir), hydra_cfg.overrides.task)
-        print(f"pursuit-train: {line}", file=sys.stderr)
+        print(f"pursuit-train: {interrupted_line(output_dir, hydra_cfg.overrides.task)}", file=sys.stderr)
         sys.exit(130)  # the shell's code for a run ended by Ctrl-C
-    except Exception as exc:
-        if hydra_cfg.mode == RunMode.MULTIRUN:
-            # A job of a sweep: its launcher records the failure (a search records the trial as
-            # failed and goes on); a plain multirun reports it on one line in main().
-            raise
-        # Exit here rather than let Hydra report a failed job: it would add its own line first.
-        if is_bad_input(exc):
-            exit_with(exc)
-        if isinstance(exc, OSError):
-            exit_with(OutputError(os_error_line(exc)))
-        raise
-    return objective(cfg, metrics, hydra_cfg.runtime.output_dir)
+    return objective(cfg, metrics, output_dir)
 
 
 def objective(cfg: DictConfig, metrics: dict, output_dir: str | Path) -> float:
@@ -341,21 +325,13 @@ def objective(cfg: DictConfig, metrics: dict, output_dir: str | Path) -> float:
     return value
 
 
-def is_bad_input(exc: BaseException) -> bool:
-    """Config and checkpoint problems (Hydra, omegaconf, or a pursuit ValueError subclass); a
-    library's own ValueError is a bug to see in full."""
-    if isinstance(exc, (HydraException, OmegaConfBaseException)):
-        return True
-    return is_pursuit_error(exc)
-
-
-def exit_with(exc: BaseException) -> None:
-    """Print the error on one line (the CLIs' one error path) and exit with code 2."""
+def explain(exc: BaseException) -> BaseException:
+    """A search's sweeper missing names the extra that installs it."""
     if "hydra/sweeper" in str(exc) and not _sweep_extra_installed():
-        exc = MissingExtraError("a search (hydra/sweeper=pursuit_optuna, +sweep=...) needs the optional "
-                                "'sweep' extra (optuna is not installed); install it with "
-                                "pip install 'pursuit[sweep]' (or pip install -e '.[sweep]' in a clone)")
-    sys.exit(print_error("pursuit-train: error", exc))
+        return MissingExtraError("a search (hydra/sweeper=pursuit_optuna, +sweep=...) needs the optional "
+                                 "'sweep' extra (optuna is not installed); install it with "
+                                 "pip install 'pursuit[sweep]' (or pip install -e '.[sweep]' in a clone)")
+    return exc
 
 
 def _sweep_extra_installed() -> bool:
@@ -366,19 +342,14 @@ def _sweep_extra_installed() -> bool:
     return True
 
 
-def main() -> None:
-    # With full errors on, Hydra re-raises composition errors (a typo'd key, an unknown
-    # baseline) instead of printing several lines and exiting 1; they become one line here.
-    os.environ["HYDRA_FULL_ERROR"] = "1"
-    try:
-        check_arguments(sys.argv[1:])
-        _hydra_main()
-    except Exception as exc:
-        if is_bad_input(exc):
-            exit_with(exc)
-        if isinstance(exc, OSError):  # Hydra's own output folder, before the job runs
-            exit_with(OutputError(os_error_line(exc)))
-        raise
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point (`pursuit-train`) through the front door: bad input prints one line and
+    exits 2. A failing job of a multirun is left to its launcher (a search records the trial as
+    failed and goes on); a plain multirun reports it on one line."""
+    code = run_hydra("pursuit-train: error", CONF_DIR, "config", run_job, argv, precheck=check_arguments,
+                     explain=explain, search_jobs_raise=True)
+    if code:
+        sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -20,8 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pursuit.cli_args import os_error_line
-from pursuit.errors import PursuitError
+from pursuit.front_door import run_command
 from pursuit.world.maps import NAMED_MAPS, STAGE5_BAND_TARGETS, load_map, stage5_map
 from pursuit.world.voxel_map import VoxelMap
 
@@ -177,15 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        args.func(args)
-    except PursuitError as err:  # MapFormatError, UnknownMapError, ...: one line
-        print(f"pursuit-map: error: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
-        print(f"pursuit-map: error: {os_error_line(err)}", file=sys.stderr)
-        return 2
-    return 0
+    # MapFormatError, UnknownMapError, an unwritable file, ...: one line
+    return run_command("pursuit-map: error", lambda: args.func(args) and None)
 
 
 if __name__ == "__main__":
