@@ -1,4 +1,4 @@
-# Root config of `pursuit-train`. The schema (pursuit/config.py) fixes every key and type; the
+# Root config of `pursuit-train`. The schema (pursuit/config/schema.py) fixes every key and type; the
 # groups below pick values. A baseline (conf/baseline/) composes an observation profile, a guidance
 # mode, a credit mode and an algorithm, so the baseline is chosen last and may override the others.
 defaults:

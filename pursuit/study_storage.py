@@ -15,8 +15,8 @@ import time
 def open_storage(url: str, attempts: int = 20):
     """``optuna.storages.RDBStorage(url)``, tried up to ``attempts`` times (0.1 s, 0.2 s, ... apart)
     while it meets a creation race; the last try raises what it meets."""
-    import optuna
-    from sqlalchemy.exc import IntegrityError, OperationalError
+    import optuna  # the optional 'sweep' extra
+    from sqlalchemy.exc import IntegrityError, OperationalError  # the optional 'sweep' extra
 
     for attempt in range(attempts - 1):
         try:

@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import pursuit.config as pc
-import pursuit.config_checks as checks
+import pursuit.config.checks as checks
 from pursuit.env import PursuitEnv
 from pursuit.env.config import BOUNDS, EnvConfigError, resolve_env_config
 from pursuit.evaluation.config import EvalConfigError, resolve_counts

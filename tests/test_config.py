@@ -8,7 +8,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
 import pursuit.config as pc
-import pursuit.config_checks as checks
+import pursuit.config.checks as checks
 from pursuit.env.layout import BLOCKS
 
 CONF = str(Path(__file__).resolve().parent.parent / "conf")
@@ -204,7 +204,7 @@ def test_paper_cpu_preset_composes_for_every_learned_baseline_with_one_reward():
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from pursuit.config_checks import validate
+    from pursuit.config.checks import validate
     from pursuit.training.train import CONF_DIR
 
     cfgs = {}

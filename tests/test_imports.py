@@ -60,16 +60,15 @@ def test_no_import_circles():
 
 
 # The pipeline, bottom to top: a module may import its own layer and the layers below it, never one
-# above. Root modules other than `pursuit.config` (errors, argument and device helpers, extras)
-# import nothing of the pipeline; `pursuit.config` is the Hydra schema over the env's config and
-# `pursuit.config_checks` its range checks.
+# above. Root modules (errors, the front door, argument and device helpers, extras) import nothing
+# of the pipeline; the `pursuit.config` package is the Hydra schema over the env's config, its
+# range checks and the named choices.
 LAYERS = {
     "pursuit": 0, "pursuit.errors": 0, "pursuit.front_door": 0, "pursuit.cli_args": 0,
     "pursuit.devices": 0, "pursuit.extras": 0,
-    "pursuit.choices": 0,
     "pursuit.world": 1,
     "pursuit.env": 2, "pursuit.transforms": 2, "pursuit.baselines": 2,
-    "pursuit.config": 3, "pursuit.config_checks": 3,
+    "pursuit.config": 3, "pursuit.config_checks": 3, "pursuit.choices": 3,  # the latter two: re-exports
     "pursuit.training": 4,
     "pursuit.evaluation": 5,  # loads checkpoints through pursuit.training
     "pursuit.reporting": 6,

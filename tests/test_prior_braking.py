@@ -201,7 +201,7 @@ def test_checkpoints_before_the_braking_load_without_it_and_eval_can_turn_it_off
 def test_a_braking_prior_without_lidar_or_with_an_impossible_delay_is_refused():
     from test_config import make
 
-    from pursuit.config_checks import ConfigError, validate
+    from pursuit.config.checks import ConfigError, validate
 
     no_lidar = "baseline.blocks=[guidance,self_v,target_dp]"
     with pytest.raises(ConfigError, match="prior_brake=true brakes on the actor's LiDAR"):

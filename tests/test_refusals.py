@@ -75,7 +75,7 @@ def test_a_baseline_name_cannot_make_a_folder_above_the_run(tmp_path, monkeypatc
 
 
 def test_the_composed_config_checks_every_name():
-    import pursuit.config_checks as checks
+    import pursuit.config.checks as checks
     from tests.test_bad_input import make
 
     for override in ("logger.name=a b", "baseline.name=x/y"):

@@ -11,7 +11,7 @@ __all__ = ["STAGES", "EnvConfig", "EnvConfigError", "PursuitEnv", "RewardConfig"
 
 def __getattr__(name):
     if name == "PursuitEnv":
-        from pursuit.env.pursuit_env import PursuitEnv
+        from pursuit.env.pursuit_env import PursuitEnv  # lazy: keeps `import pursuit.env` light
 
         return PursuitEnv
     raise AttributeError(f"module 'pursuit.env' has no attribute {name!r}")

@@ -12,6 +12,7 @@ import math
 import torch
 
 from pursuit.env.tables import MapTables
+from pursuit.world.voxel_map import NEIGHBOUR_OFFSETS
 
 # Fallback order for an evader move that would enter an occupied voxel: keep as many axes of the
 # move as possible (slide along walls), ending with standing still, which is always free.
@@ -29,8 +30,6 @@ def _slide_masks(device: torch.device) -> torch.Tensor:
 @functools.lru_cache(maxsize=8)
 def _stay_or_step(device: torch.device) -> torch.Tensor:
     """[27, 3]: no move, then the 26 neighbour offsets."""
-    from pursuit.world.voxel_map import NEIGHBOUR_OFFSETS
-
     return torch.cat((torch.zeros(1, 3, dtype=torch.long), NEIGHBOUR_OFFSETS)).to(device)
 
 

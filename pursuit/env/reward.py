@@ -9,6 +9,7 @@ batch shape); team-level tensors (capture flag, capture quality) are [...].
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import torch
 
@@ -181,8 +182,6 @@ _WEIGHT_ROLES = {
 
 def weights_table(weights: RewardConfig | None = None) -> str:
     """The reward weights and their defaults as a Markdown table (docs/environment.md embeds it)."""
-    from dataclasses import fields
-
     weights = weights or RewardConfig()
     rows = ["| weight | default | role |", "|---|---|---|"]
     for f in fields(weights):

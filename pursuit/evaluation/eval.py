@@ -13,7 +13,9 @@ import torch
 from omegaconf import OmegaConf
 
 from pursuit.config import CONF_DIR
+from pursuit.config.checks import unknown_key
 from pursuit.devices import resolve_device
+from pursuit.env.config import first_non_finite
 from pursuit.evaluation.config import (
     SUITES,
     EvalAppConfig,
@@ -54,9 +56,6 @@ def check_settings(cfg) -> None:
     """What composition lets through and nothing later checks before it runs: a key the schema lacks
     (``+foo.bar=1`` ran and ignored it), NaN, names that become paths, the bootstrap's settings,
     the thread count. Counts and seeds are `resolve_counts`'s."""
-    from pursuit.config_checks import unknown_key
-    from pursuit.env.config import first_non_finite
-
     unknown = unknown_key(cfg, EvalAppConfig)
     if unknown is not None:
         hint = f"did you mean {unknown[1]}?" if unknown[1] else "see docs/evaluation.md for the keys"

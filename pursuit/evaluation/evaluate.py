@@ -28,11 +28,13 @@ from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pursuit.env.keys import AGENT_INFO, REWARD
+from pursuit.env.rng import env_generators, generator_owners
 from pursuit.evaluation import metrics
 from pursuit.evaluation.config import EvalConfigError, Setting, resolve_counts, suite_settings
 from pursuit.evaluation.packing import apply_packing, can_pack, packed_setting, setting_values, split_outcome
 from pursuit.evaluation.policies import PolicySource
-from pursuit.training import checkpoint as ckpt
+from pursuit.training.builders import make_env
+from pursuit.transforms import ActionDelay, ObservationNoise
 
 EnvFactory = Callable[[DictConfig, Setting, int], EnvBase]
 
@@ -49,9 +51,6 @@ def make_eval_env(
 ) -> EnvBase:
     """The training env stack without the gate (`builders.make_env(training=False)`: observation mask,
     recurrent primer) plus the setting's perturbations."""
-    from pursuit.training.builders import make_env
-    from pursuit.transforms import ActionDelay, ObservationNoise
-
     cfg = config.copy()
     cfg.env = env_cfg
     env = make_env(cfg, num_envs, device, training=False)
@@ -165,10 +164,10 @@ def compacted(env: TransformedEnv, keep: torch.Tensor, rebuild: Callable[[int], 
         for name in getattr(old, "per_env_buffers", ()):
             value = getattr(old, name)
             setattr(new, name, None if value is None else value[keep])
-    fresh = ckpt.env_generators(smaller)
-    owners = ckpt.generator_owners(smaller)
-    for path, generator in ckpt.env_generators(env).items():
-        owner_name, attr = path.split(".")  # "<owner>.<attribute>", as ckpt.env_generators names them
+    fresh = env_generators(smaller)
+    owners = generator_owners(smaller)
+    for path, generator in env_generators(env).items():
+        owner_name, attr = path.split(".")  # "<owner>.<attribute>", as env_generators names them
         owner = owners[owner_name]
         if path not in fresh:  # created lazily on first use (ObservationNoise)
             vars(owner)[attr] = torch.Generator(device=generator.device)

@@ -19,6 +19,7 @@ import torch
 from torchrl.envs import EnvBase
 
 from pursuit.evaluation.config import Setting
+from pursuit.transforms import ActionDelay, ObservationNoise
 
 PACKABLE = ("evader_speed", "yaw_rate_max", "noise_sigma", "action_delay")  # suite parameters
 _GAME = ("evader_speed", "yaw_rate_max")  # per-sub-env game parameters; the rest are transforms
@@ -60,8 +61,6 @@ def _transform(env: EnvBase, kind: type):
 def apply_packing(env: EnvBase, parameter: str, values: list[float], block: int) -> None:
     """Give block k of ``env``'s sub-envs (``block`` each) the value ``values[k]``, and make every
     block start from the same episodes."""
-    from pursuit.transforms import ActionDelay, ObservationNoise
-
     rows = torch.tensor(values, device=env.device).repeat_interleave(block)
     base = env.base_env
     if rows.shape[0] != base.num_envs:

@@ -18,8 +18,11 @@ from pursuit.baselines.registry import (
     SCRIPTED,
     RandomPolicy,  # noqa: F401  (re-exported)
 )
+from pursuit.config import Config
 from pursuit.evaluation.config import EvalConfigError
 from pursuit.names import plain_name
+from pursuit.training.builders import config_from_yaml, policy_from_checkpoint
+from pursuit.training.checkpoint import LAST, checkpoint_file, load_checkpoint
 
 
 @dataclass
@@ -39,8 +42,6 @@ class PolicySource:
 
 def scripted_config(name: str, profile: str = "full") -> DictConfig:
     """A run config (pursuit.config.Config defaults) for a policy that needs no training."""
-    from pursuit.config import Config
-
     cfg = OmegaConf.structured(Config)
     cfg.baseline.name = name
     cfg.baseline.profile = profile
@@ -63,9 +64,6 @@ def scripted_source(name: str) -> PolicySource:
 
 def checkpoint_source(path: str, device: str = "cpu") -> PolicySource:
     """A trained policy: the checkpoint's own config rebuilds the actor, its weights are loaded."""
-    from pursuit.training.builders import config_from_yaml, policy_from_checkpoint
-    from pursuit.training.checkpoint import LAST, checkpoint_file, load_checkpoint
-
     file = checkpoint_file(path)
     if file is None:
         raise EvalConfigError(

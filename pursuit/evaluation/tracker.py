@@ -5,7 +5,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from torchrl.record.loggers import get_logger
+
 from pursuit.evaluation.metrics import EPISODE_COLUMNS
+from pursuit.extras import require_extra
 from pursuit.names import inside
 
 
@@ -13,15 +16,12 @@ class Tracker:
     """The run's experiment tracker (torchrl logger): per-setting scalars and the episode table."""
 
     def __init__(self, cfg, run_dir: Path, name: str, config: dict, group: str | None = None):
-        from torchrl.record.loggers import get_logger
-
         self.backend = cfg.backend
         self.logger = None
         if cfg.backend == "none":
             return
         kwargs = {}
         if cfg.backend == "tensorboard":
-            from pursuit.extras import require_extra
 
             require_extra("tensorboard", "tensorboard", "tracker.backend=tensorboard")
         if cfg.backend == "wandb":
@@ -49,7 +49,7 @@ class Tracker:
                 if values[stat] is not None:
                     self.logger.log_scalar(f"{setting}/{metric}_{stat}", values[stat], step=0)
         if self.backend == "wandb":
-            import wandb
+            import wandb  # heavy to import; loaded only when used
 
             rows = [[table[c][i].item() for c in EPISODE_COLUMNS] for i in range(len(table["seed"]))]
             self.logger.experiment.log(

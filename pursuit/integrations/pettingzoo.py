@@ -24,10 +24,15 @@ return...) and its own flags (capture, crash, alive, distance, reward terms), as
 from __future__ import annotations
 
 import numpy as np
+import torch
+from tensordict import TensorDict
 
+from pursuit.baselines.registry import SCRIPTED
+from pursuit.env.keys import ACTION, OBS
 from pursuit.extras import require_extra
 from pursuit.integrations.vector import ENV_INFO, IntegrationError, PursuitVecEnv, game_options
 
+# The optional extra, after its check, so a missing one is one line naming it.
 require_extra("pettingzoo", "pettingzoo", "pursuit.integrations.pettingzoo")
 from gymnasium.spaces import Box  # noqa: E402  (pettingzoo brings gymnasium)
 from pettingzoo import ParallelEnv  # noqa: E402
@@ -127,11 +132,6 @@ def scripted_policy(name: str, env: PursuitParallelEnv):
     through the wrapper: a function from the observations dict to the actions dict. The env must
     read the baseline's profile and fly its guidance (``guidance``: ``profile="lite"``; ``apf_pn``:
     ``profile="full", env={"guidance": "euclidean"}``), as ``pursuit-eval`` builds them."""
-    import torch
-    from tensordict import TensorDict
-
-    from pursuit.baselines.registry import SCRIPTED
-    from pursuit.env.keys import ACTION, OBS
 
     if name not in SCRIPTED:
         raise IntegrationError(f"unknown scripted baseline {name!r}; use one of {sorted(SCRIPTED)}")

@@ -21,6 +21,9 @@ from torchrl.envs import TransformedEnv
 
 from pursuit.env.keys import ACTION, AGENT_INFO, INFO, OBS, REWARD, STATE
 from pursuit.errors import PursuitError
+from pursuit.evaluation.policies import scripted_config
+from pursuit.training.builders import make_env, set_stage
+from pursuit.transforms import ActionDelay, ObservationNoise
 
 # The root info of a step that a caller reads as the episode's outcome (`PursuitEnv`'s ENV_FLAGS
 # and ENV_FLOATS); per-agent flags come with ``agent_info=True``.
@@ -67,8 +70,6 @@ def game_options(values: dict) -> GameOptions:
 
 def run_config(options: GameOptions):
     """The run config (`pursuit.config.Config` defaults) the env is built from."""
-    from pursuit.evaluation.policies import scripted_config
-
     profile = options.profile if isinstance(options.profile, str) else "full"
     cfg = scripted_config("pettingzoo", profile)
     if not isinstance(options.profile, str):
@@ -83,9 +84,6 @@ def run_config(options: GameOptions):
 def make_torchrl_env(options: GameOptions, num_envs: int) -> TransformedEnv:
     """The batched TorchRL env of ``options``: `builders.make_env` (the gate only with
     ``visibility_gate``), then noise and delay as `evaluate.make_eval_env` adds them."""
-    from pursuit.training.builders import make_env
-    from pursuit.transforms import ActionDelay, ObservationNoise
-
     env = make_env(run_config(options), num_envs, options.device, training=bool(options.visibility_gate))
     if options.noise_sigma > 0:
         env.append_transform(ObservationNoise(options.noise_sigma))
@@ -152,7 +150,6 @@ class PursuitVecEnv:
             raise IntegrationError(f"unknown reset option(s) {unknown}; only 'stage' is one (the map and "
                                    f"the observation profile are constructor arguments)")
         if options and "stage" in options:
-            from pursuit.training.builders import set_stage
 
             set_stage(self.env, int(options["stage"]))
         if seed is not None:
@@ -194,8 +191,6 @@ class PursuitVecEnv:
 
     def set_stage(self, stage: int) -> None:
         """The curriculum stage from now on (evader speed, capture radius, gate tau)."""
-        from pursuit.training.builders import set_stage
-
         set_stage(self.env, int(stage))
 
     def close(self) -> None:

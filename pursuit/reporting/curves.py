@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -73,7 +74,7 @@ def _wandb_payloads(data: bytes):
 
 def read_wandb_scalars(run_file: Path) -> Series:
     """History rows of an offline W&B run file, indexed by their `frames` value (else wandb's step)."""
-    from wandb.proto import wandb_internal_pb2
+    from wandb.proto import wandb_internal_pb2  # heavy to import; loaded only when used
 
     data = run_file.read_bytes()
     if not data.startswith(b":W&B"):
@@ -191,8 +192,6 @@ def plot_training_curves(run_dirs, out_png: str | Path, *, labels=None, window: 
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m pursuit.reporting.curves RUN_DIR... OUT.png`."""
-    import sys
-
     args = sys.argv[1:] if argv is None else list(argv)
     if len(args) < 2:
         print("usage: python -m pursuit.reporting.curves RUN_DIR [RUN_DIR...] OUT.png", file=sys.stderr)

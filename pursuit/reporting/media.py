@@ -10,6 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from pursuit.names import inside
+from pursuit.reporting.curves import CurvesError, plot_training_curves
+from pursuit.reporting.video import render_episode_artifacts
+from pursuit.training.climb import read_climb
 
 
 def method_sources(runs) -> dict[str, object]:
@@ -49,8 +52,6 @@ def episodes_section(
 ) -> list[str]:
     """Render one Stage-5 episode per method into `out_dir/episodes/<method>/` and return the
     Markdown that embeds its Z-slice view, 3D trajectory and GIF."""
-    from pursuit.reporting.video import render_episode_artifacts
-
     md = ["## One episode per method", "", f"Stage 5 on `{map_name}`, seed {seed}, deterministic policy.", ""]
     for method, source in method_sources(runs).items():
         folder = out_dir / "episodes" / method
@@ -89,8 +90,6 @@ def curves_section(runs, out_dir: Path, display_name, logs=None) -> list[str]:
     """Plot success, collision and return against frames for the training runs behind the
     evaluated checkpoints, or for those logged under ``logs`` (``logged_run_dirs``), one figure
     per method with a line per run (curriculum stage changes marked); empty when there are none."""
-    from pursuit.reporting.curves import CurvesError, plot_training_curves
-
     dirs = training_run_dirs(runs) if logs is None else logged_run_dirs(logs)
     dirs = {m: d for m, d in dirs.items() if d}
     if not dirs:
@@ -112,8 +111,6 @@ def climb_section(paths, display_name, method_order) -> list[str]:
     """The curriculum climb of every shipped run under ``paths`` (each folder's ``climb.txt``, as
     `pursuit-release` writes it): minutes and frames to each stage and what promoted it; empty
     when there is none."""
-    from pursuit.training.climb import read_climb
-
     climbs: dict[str, list[tuple[str, dict]]] = {}
     for root in map(Path, paths):
         for txt in sorted(root.rglob("climb.txt")):

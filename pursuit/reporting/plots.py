@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pursuit.errors import PursuitError
 
@@ -79,8 +80,6 @@ class EpisodeRecord:
 def record_episode(env, policy, max_steps: int, *, deterministic: bool = True, method: str = "",
                    seed: int = 0) -> EpisodeRecord:
     """Play one episode in a 1-sub-environment env and keep `render_state()` of every step."""
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
     if tuple(env.batch_size) != (1,):
         raise RenderError(f"record_episode needs an env with batch_size [1], got {list(env.batch_size)}")
     base = getattr(env, "base_env", env)

@@ -19,11 +19,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
 from omegaconf import OmegaConf
 
 from pursuit.cli_args import parse_key_values
+from pursuit.devices import resolve_device
 from pursuit.errors import PursuitError
 from pursuit.evaluation.config import MAX_SEED, EnvOverrides, TrackerConfig
+from pursuit.evaluation.policies import checkpoint_source, scripted_source
+from pursuit.evaluation.tracker import Tracker
 from pursuit.front_door import run_command
 from pursuit.reporting.video import render_episode_artifacts
 
@@ -60,15 +64,12 @@ def parse_args(argv: list[str]):
                              f"(numpy's seeds are 32-bit); e.g. seed=0")
     if cfg.max_frames < 2 or cfg.fps < 1:
         raise RenderAppError(f"max_frames must be >= 2 and fps >= 1, got {cfg.max_frames} and {cfg.fps}")
-    from pursuit.devices import resolve_device
 
     resolve_device(cfg.device)
     return cfg
 
 
 def _source(cfg):
-    from pursuit.evaluation.policies import checkpoint_source, scripted_source
-
     if cfg.checkpoint:
         return checkpoint_source(cfg.checkpoint, cfg.device)
     return scripted_source(str(cfg.baseline))
@@ -91,23 +92,20 @@ def log_to_tracker(tracker, paths: dict) -> None:
         return
     images = {k: p for k, p in paths.items() if k in ("trajectory_3d", "z_slices")}
     if tracker.backend == "wandb":
-        import wandb
+        import wandb  # heavy to import; loaded only when used
 
         payload = {f"render/{k}": wandb.Image(str(p)) for k, p in images.items()}
         if "gif" in paths:
             payload["render/episode"] = wandb.Video(str(paths["gif"]), format="gif")
         tracker.logger.experiment.log(payload)
     elif tracker.backend == "tensorboard":
-        import imageio.v3 as iio
+        import imageio.v3 as iio  # heavy to import; loaded only when used
 
         for k, p in images.items():
             tracker.logger.experiment.add_image(f"render/{k}", iio.imread(p)[..., :3], dataformats="HWC")
 
 
 def run(cfg) -> dict:
-    import torch
-
-    from pursuit.evaluation.tracker import Tracker
 
     # One intra-op thread, as the other apps: one episode is many small ops (PursuitEnv's warning).
     torch.set_num_threads(1)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,7 @@ from pursuit.evaluation import metrics
 from pursuit.evaluation.config import MAX_N_BOOT, SUITES
 from pursuit.front_door import print_error, run_command
 from pursuit.names import inside, name_problem
+from pursuit.reporting import media as report_media
 from pursuit.reporting.paired import (
     ordering_rows,
     ordering_table,
@@ -153,8 +155,6 @@ def archive_runs(runs: list[Run], dest: str | Path) -> list[Path]:
     """Copy what a report reads of each run (eval_meta.json, the summaries, each finished setting's
     episodes.csv) to ``dest/<method>_<suite>[_s<train seed>]``: a few hundred KB per sweep, enough to
     rebuild the report anywhere (`pursuit-report DEST`). An existing folder of that name is replaced."""
-    import shutil
-
     dest = Path(dest)
     written = []
     for run in runs:
@@ -195,8 +195,6 @@ def write_report(
     `report_media.episodes_section` (e.g. {"map_name": "stage5"}) for one episode per method.
     `curves`: folders whose csv training logs are plotted (e.g. ["models"]), in place of the runs
     found from the evaluated checkpoints' paths (which exist only where they were trained)."""
-    from pursuit.reporting import media as report_media
-
     if isinstance(n_boot, bool) or not isinstance(n_boot, int) or not 1 <= n_boot <= MAX_N_BOOT:
         raise ReportError(f"--n-boot {n_boot} must be 1 to {MAX_N_BOOT} bootstrap resamples (with none "
                           f"there is no confidence interval); e.g. --n-boot 2000")
@@ -249,7 +247,7 @@ def write_report(
         fig = plot_sweep(suite, all_series[suite], SWEEP_LABELS.get(suite, "setting"))
         plots[suite] = inside(out_dir / f"{suite}.png", out_dir, f"suite {suite!r}")
         fig.savefig(plots[suite], dpi=110)
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # heavy to import; loaded only when used
 
         plt.close(fig)
         title = "Zero-shot transfer by map density" if suite == "zeroshot" else f"Sweep: {suite}"
@@ -278,7 +276,7 @@ def write_report(
 
 
 def _log_to_wandb(out_dir: Path, markdown: Path, plots: dict[str, Path]) -> None:
-    import wandb
+    import wandb  # heavy to import; loaded only when used
 
     run = wandb.init(project="pursuit", job_type="report", mode="offline", dir=str(out_dir))
     run.log({f"report/{s}": wandb.Image(str(p)) for s, p in plots.items()})

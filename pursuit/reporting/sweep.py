@@ -15,8 +15,12 @@ import math
 import sys
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from pursuit.errors import PursuitError
+from pursuit.extras import require_extra
 from pursuit.front_door import run_command
+from pursuit.study_storage import open_storage
 
 
 class SweepReportError(PursuitError):
@@ -25,9 +29,6 @@ class SweepReportError(PursuitError):
 
 def load_trials(sweep_dir: str | Path) -> tuple[str, list[dict]]:
     """(study name, trials as dicts: number, state, value, params) of the study in ``sweep_dir``."""
-    from pursuit.extras import require_extra
-    from pursuit.study_storage import open_storage
-
     optuna = require_extra("optuna", "sweep", "pursuit-sweep")
     db = Path(sweep_dir) / "study.db"
     if not db.is_file():
@@ -78,10 +79,10 @@ def _fmt(value) -> str:
 
 
 def plot(trials: list[dict], path: Path, failed_value: float = -1.0) -> Path:
-    import matplotlib
+    import matplotlib  # heavy to import; loaded only when used
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy to import; loaded only when used
 
     done = [t for t in trials if t["state"] == "COMPLETE" and t["value"] is not None]
     keys = sorted({k for t in done for k in t["params"]}) or ["(none)"]
@@ -117,8 +118,6 @@ def write_sweep_report(sweep_dir: str | Path, out_dir: str | Path | None = None)
 
 def _failed_value(sweep_dir) -> float:
     """The sweeper's failed_value, from the sweep's own multirun.yaml (default -1)."""
-    from omegaconf import OmegaConf
-
     saved = Path(sweep_dir) / "multirun.yaml"
     if saved.is_file():
         value = OmegaConf.select(OmegaConf.load(saved), "hydra.sweeper.failed_value", default=None)

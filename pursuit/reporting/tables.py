@@ -178,10 +178,10 @@ def sweep_series(by_method: dict) -> dict[str, dict[str, dict[str, list]]]:
 
 def plot_sweep(suite: str, series: dict, label: str):
     """Success and collision against the perturbation; a line per method with its CI band."""
-    import matplotlib
+    import matplotlib  # heavy to import; loaded only when used
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy to import; loaded only when used
 
     # A sweep by name (the evader's behaviour) has no number to plot against: its settings sit at
     # evenly spaced ticks named by their values, in sweep order, each method a point with its CI

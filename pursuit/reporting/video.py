@@ -18,6 +18,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from pursuit.evaluation.config import Setting
+from pursuit.evaluation.evaluate import make_eval_env, setting_env_config
+from pursuit.evaluation.policies import policy_source
 from pursuit.reporting.plots import (
     EVADER_COLOUR,
     PURSUER_COLOURS,
@@ -25,6 +28,7 @@ from pursuit.reporting.plots import (
     RenderError,
     plot_trajectory_3d,
     plot_z_slices,
+    record_episode,
 )
 
 TAIL_SECONDS = 4.0  # how much of each track trails behind an agent
@@ -128,7 +132,7 @@ def episode_frames(record: EpisodeRecord, voxel_map, *, max_frames: int = 120, d
 
 
 def write_gif(frames: list[np.ndarray], path: str | Path, *, fps: int = 10) -> Path:
-    import imageio.v3 as iio
+    import imageio.v3 as iio  # heavy to import; loaded only when used
 
     path = Path(path)
     iio.imwrite(path, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
@@ -147,7 +151,7 @@ def write_mp4(frames: list[np.ndarray], path: str | Path, *, fps: int = 10) -> P
     """H.264 MP4 through imageio's ffmpeg plugin; None when imageio-ffmpeg is not installed."""
     if not mp4_available():
         return None
-    import imageio.v2 as imageio
+    import imageio.v2 as imageio  # heavy to import; loaded only when used
 
     path = Path(path)
     with imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", quality=7,
@@ -198,11 +202,6 @@ def render_episode_artifacts(source, out_dir: str | Path, *, map_name: str | Non
     """Run one episode of `source` (a PolicySource, "apf_pn", or a checkpoint file / run dir) and write
     its artefacts to `out_dir` (see `render_record`). The env is the policy's own evaluation env (no
     gate), on `map_name` (default: the policy's map) at curriculum `stage`, seeded with `seed`."""
-    from pursuit.evaluation.config import Setting
-    from pursuit.evaluation.evaluate import make_eval_env, setting_env_config
-    from pursuit.evaluation.policies import policy_source
-    from pursuit.reporting.plots import record_episode
-
     source = policy_source(source)
     env_setting = {"stage": int(stage)}
     if map_name is not None:

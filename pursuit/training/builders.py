@@ -14,9 +14,9 @@ from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.objectives import ValueEstimators
 
-from pursuit import choices
 from pursuit.baselines.priors import make_prior
-from pursuit.config import Config, observation_blocks
+from pursuit.config import Config, choices, observation_blocks
+from pursuit.env import PursuitEnv  # the env and transforms are imported late: heavy, and
 from pursuit.env.keys import ACTION, LOG_PROB, OBS, REWARD, STATE, VALUE
 from pursuit.training import models
 from pursuit.training.checkpoint import (
@@ -25,6 +25,7 @@ from pursuit.training.checkpoint import (
     compatibility_signature,
     load_checkpoint,
 )
+from pursuit.transforms import ObservationMask, VisibilityGate  # not needed to validate a config
 
 LOSSES = choices.LOSSES
 SHIFTED_BUDGET = 2  # extra critic slots per rollout for the shifted GAE (see make_loss)
@@ -41,9 +42,6 @@ def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> Transfo
     the team's episode return
     (SPEC §6) in ``("info", "episode_return")``, and a transform per step costs ~0.5 ms at 128 envs.
     """
-    from pursuit.env import PursuitEnv  # the env and transforms are imported late: heavy, and
-    from pursuit.transforms import ObservationMask, VisibilityGate  # not needed to validate a config
-
     gated = training and bool(cfg.train.curriculum.visibility_gate)
     # The env computes what the actor's blocks and the critic read, nothing more (PursuitEnv).
     base = PursuitEnv(cfg.env, num_envs=num_envs, device=device, training_gate=gated,
@@ -64,8 +62,6 @@ def make_env(cfg, num_envs: int, device="cpu", training: bool = True) -> Transfo
 
 def set_stage(env: TransformedEnv, stage: int) -> None:
     """Move a training env to a curriculum stage: evader speed, capture radius and gate tau."""
-    from pursuit.transforms import VisibilityGate
-
     env.base_env.set_stage(stage)
     for transform in env.transform:
         if isinstance(transform, VisibilityGate):

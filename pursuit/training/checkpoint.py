@@ -21,14 +21,15 @@ string. Keys:
 from __future__ import annotations
 
 import hashlib
-import random
 import sys
 from pathlib import Path
 
-import numpy as np
 import torch
+from omegaconf import OmegaConf
 
+from pursuit.env.rng import env_generators, restore_rng_state, rng_state  # noqa: F401 (re-exported)
 from pursuit.errors import PursuitError
+from pursuit.training.lr_schedules import restore_schedule
 from pursuit.world.cache import atomic_torch_save, feed_content, torch_load_problem
 
 FORMAT_VERSION = 3  # 2: with a digest; 3: with the running episodes
@@ -176,8 +177,6 @@ CHANGEABLE_ON_RESUME = ("model.fast_tanh",)
 def resume_conflict(stored, current, path: str | Path = "checkpoint") -> None:
     """Raise CheckpointError naming the first key of ``FIXED_ON_RESUME`` on which the run's config
     (``current``) differs from the checkpoint's (``stored``, both omegaconf configs)."""
-    from omegaconf import OmegaConf
-
     def leaves(node, prefix):
         value = OmegaConf.select(node, prefix)
         if OmegaConf.is_dict(value):
@@ -237,45 +236,6 @@ def resolve_resume(resume: str | None, output_dir: str | Path, baseline: str, se
     return file
 
 
-def rng_state(generators: dict[str, torch.Generator] | None = None) -> dict:
-    """Every random state the trainer draws from, as tensors and Python values: the global torch,
-    numpy and Python states and each named generator (the env's own, say)."""
-    np_state = np.random.get_state()
-    state = {
-        "torch": torch.get_rng_state(),
-        "numpy": {"keys": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
-                  "has_gauss": int(np_state[3]), "cached_gaussian": float(np_state[4])},
-        "python": random.getstate(),
-    }
-    state["generators"] = {name: g.get_state() for name, g in (generators or {}).items()}
-    return state
-
-
-def restore_rng_state(state: dict, generators: dict[str, torch.Generator] | None = None) -> None:
-    torch.set_rng_state(state["torch"])
-    np_state = state["numpy"]
-    np.random.set_state(("MT19937", np_state["keys"].numpy().astype(np.uint32), np_state["pos"],
-                         np_state["has_gauss"], np_state["cached_gaussian"]))
-    version, internal, gauss = state["python"]
-    random.setstate((version, tuple(internal), gauss))
-    for name, generator in (generators or {}).items():
-        if name in state["generators"]:
-            generator.set_state(state["generators"][name])
-
-
-def generator_owners(env) -> dict:
-    """What may hold a ``torch.Generator`` in a transformed env, by the name that starts its path
-    in :func:`env_generators`: ``env`` (the base env) and ``transform<i>``."""
-    return {"env": env.base_env, **{f"transform{i}": t for i, t in enumerate(env.transform)}}
-
-
-def env_generators(env) -> dict[str, torch.Generator]:
-    """Every ``torch.Generator`` held by the base env or a transform, by attribute path
-    ``<owner>.<attribute>`` (owners from :func:`generator_owners`)."""
-    return {f"{name}.{attr}": value for name, owner in generator_owners(env).items()
-            for attr, value in vars(owner).items() if isinstance(value, torch.Generator)}
-
-
 def running_episodes(env, collector) -> dict:
     """What a resume needs to continue the episodes in flight rather than cut them: the base
     env's game state (`PursuitEnv.episode_state`), every transform's buffers (the gate's step
@@ -326,8 +286,6 @@ def training_payload(cfg, iteration: int, frames: int, compat: dict, policy, cri
                      scheduler, curriculum, env, collector, metrics: dict) -> dict:
     """Everything a resume needs to continue a run exactly (weights, optimiser, schedule,
     curriculum, random state, the episodes in flight) and a reader needs to know what it is."""
-    from omegaconf import OmegaConf
-
     return {
         "iteration": iteration, "frames": frames, "baseline": cfg.baseline.name, "seed": cfg.seed,
         "config": OmegaConf.to_yaml(cfg, resolve=True), "compat": compat,
@@ -343,8 +301,6 @@ def restore_training(payload: dict, path, cfg, stored_cfg, compat: dict, loss_mo
     """Load a checkpoint's training state into a freshly built run, after checking that it fits
     (`compat`, the architecture) and that this run's overrides can be applied (`stored_cfg`, the
     checkpoint's config). Returns (iteration, frames)."""
-    from pursuit.training.lr_schedules import restore_schedule
-
     check_compatible(payload, compat, path)
     resume_conflict(stored_cfg, cfg, path)
     try:
@@ -365,8 +321,6 @@ def edited_run_config(path, stored_cfg) -> str | None:
     """A line when the run folder's ``.hydra/config.yaml`` beside the checkpoint differs from the
     config the checkpoint stores (someone edited it): a resume never reads that file, so which
     config wins is said rather than left to be guessed. None when it matches or is absent."""
-    from omegaconf import OmegaConf
-
     path = Path(path)
     run_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent
     file = run_dir / ".hydra" / "config.yaml"

@@ -13,6 +13,8 @@ import csv
 import re
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from pursuit.errors import PursuitError
 from pursuit.training.checkpoint import CheckpointError, load_checkpoint
 
@@ -38,8 +40,6 @@ def _is_number(text: str) -> bool:
 
 def _stage_frames(run: Path) -> int:
     """The run's train.curriculum.stage_frames (0 when its config cannot be read)."""
-    from omegaconf import OmegaConf
-
     try:
         return int(OmegaConf.load(run / ".hydra" / "config.yaml").train.curriculum.stage_frames)
     except Exception:  # noqa: BLE001 - a run dir without Hydra's record: no inference

@@ -33,11 +33,19 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import GRUModule, IndependentNormal, MultiAgentMLP, TanhNormal
 
 from pursuit.cli_args import parse_key_values
+from pursuit.config import observation_blocks
 from pursuit.env.keys import ACTION, HIDDEN, OBS
+from pursuit.env.layout import OBS_LAYOUT
 from pursuit.errors import PursuitError
+from pursuit.extras import require_extra
 from pursuit.front_door import run_command
+from pursuit.training.builders import config_from_yaml, make_env, policy_from_checkpoint
+from pursuit.training.checkpoint import LAST, checkpoint_file, load_checkpoint
+from pursuit.training.models import ClippedNormal, GuidancePrior, ResidualCommand
 
 PROG = "pursuit-export"
 TANH_LIMIT = 1.0 - torch.finfo(torch.float32).resolution  # torchrl's safe tanh clamps at this
@@ -106,9 +114,6 @@ class GRUActorExport(nn.Module):
 
 def deterministic_actor(policy) -> nn.Module:
     """The plain `nn.Module` of a `pursuit.training.models.make_actor` policy's deterministic action."""
-    from torchrl.modules import GRUModule, IndependentNormal, MultiAgentMLP, TanhNormal
-
-    from pursuit.training.models import ClippedNormal, GuidancePrior, ResidualCommand
 
     mlps = [m for m in policy.modules() if isinstance(m, MultiAgentMLP)]
     grus = [m for m in policy.modules() if isinstance(m, GRUModule)]
@@ -150,8 +155,6 @@ def deterministic_actor(policy) -> nn.Module:
 def record_observations(env, policy, steps: int) -> dict[str, np.ndarray]:
     """Observations [S, B, F] (B = envs x agents), hidden states [S, B, L, H] for a GRU, and the
     torchrl policy's deterministic actions [S, B, A], from `steps` steps of `env` with `policy`."""
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
     keys = {"observation": OBS, "action": ACTION, "hidden": HIDDEN}
     rows: dict[str, list[torch.Tensor]] = {k: [] for k in keys}
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -177,7 +180,6 @@ def check_parity(module_or_path, record: dict) -> float:
     torch.export (.pt2) or ONNX (.onnx, onnxruntime) file; `record` as `record_observations` returns."""
     path = Path(module_or_path) if isinstance(module_or_path, str | Path) else None
     if path is not None and path.suffix == ".onnx":
-        from pursuit.extras import require_extra
 
         ort = require_extra("onnxruntime", "export", "the ONNX parity check")
 
@@ -223,8 +225,6 @@ MAX_ATOL = 1e-2  # 0.5 % of the action range: a larger error is another policy, 
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
-    from pursuit.training.checkpoint import LAST, checkpoint_file
-
     file = checkpoint_file(path)
     if file is None:
         raise ExportError(f"checkpoint={path} is not a checkpoint file or a run dir holding "
@@ -233,9 +233,6 @@ def resolve_checkpoint(path: str | Path) -> Path:
 
 
 def _observation_meta(cfg) -> dict:
-    from pursuit.config import observation_blocks
-    from pursuit.env.layout import OBS_LAYOUT
-
     names = set(observation_blocks(cfg))
     blocks, pos = [], 0
     for b in OBS_LAYOUT:
@@ -281,9 +278,6 @@ def export_actor(checkpoint: str | Path, out_dir: str | Path | None = None, *, o
 
     Raises `ExportError` when TorchScript or ONNX disagree with the torchrl policy by more than
     `atol` on the recorded observations."""
-    from pursuit.training.builders import config_from_yaml, make_env, policy_from_checkpoint
-    from pursuit.training.checkpoint import load_checkpoint
-
     check_opset(opset)  # and the ONNX modules are installed, before any file is written
     file = resolve_checkpoint(checkpoint)
     payload = load_checkpoint(file)
@@ -374,8 +368,6 @@ def check_opset(opset: int) -> None:
 def _require_onnx():
     """Every module ONNX export needs, before anything is written (a missing one used to leave
     actor.pt and actor.pt2 without export_meta.json)."""
-    from pursuit.extras import require_extra
-
     onnx = require_extra("onnx", "export", "ONNX export")
     require_extra("onnxscript", "export", "ONNX export")
     require_extra("onnxruntime", "export", "the ONNX parity check")

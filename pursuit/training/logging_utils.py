@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import difflib
 import math
+import time
 from pathlib import Path
 
 import torch
@@ -11,7 +13,9 @@ from torchrl.record.loggers import Logger, get_logger
 
 from pursuit.config import ConfigError
 from pursuit.env.keys import LOC, RESIDUAL, SCALE
+from pursuit.extras import require_extra
 from pursuit.names import inside, plain_name
+from pursuit.training.run_log import RunLog
 
 EPISODE_FLAGS = ("success", "clean_success", "collision", "timeout")
 
@@ -34,7 +38,6 @@ def check_objective(key: str) -> None:
     """``train.objective`` names a logged metric; a mistyped one wrote {"value": null} unnoticed."""
     if key in METRIC_KEYS or (key.startswith("reward/") and len(key) > len("reward/")):
         return
-    import difflib
 
     near = difflib.get_close_matches(key, sorted(METRIC_KEYS), n=1)
     hint = f"did you mean {near[0]}?" if near else "e.g. curriculum/recent_success or episode/success"
@@ -68,7 +71,6 @@ def make_logger(cfg, output_dir: str | Path, extra_config: dict | None = None) -
         return get_logger("wandb", logger_name=str(output_dir), experiment_name=name,
                           wandb_kwargs=wandb_kwargs)
     if backend == "tensorboard":
-        from pursuit.extras import require_extra
 
         require_extra("tensorboard", "tensorboard", "logger=tensorboard")
     log_dir = Path(output_dir) / backend
@@ -205,9 +207,7 @@ class Progress:
 
     def __init__(self, train_cfg, total_frames: int, frames: int, start: float,
                  output_dir: str | Path | None = None, deadline: float | None = None):
-        from tqdm import tqdm
-
-        from pursuit.training.run_log import RunLog
+        from tqdm import tqdm  # heavy to import; loaded only when used
 
         self.timed = bool(train_cfg.time_limit_min)
         self.start = start
@@ -251,8 +251,6 @@ class Progress:
     def close(self, checkpoint: Path | None = None, cfg=None) -> None:
         """Close the bar; with ``cfg``, end the log with the run's summary (``checkpoint``: its
         last checkpoint file)."""
-        import time
-
         self.bar.close()
         if self.log is not None and cfg is not None:
             self.log.summary(checkpoint, time.perf_counter(), cfg)

@@ -22,8 +22,8 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
 from torchrl.modules import MLP, GRUModule, IndependentNormal, MultiAgentMLP, ProbabilisticActor, TanhNormal
 
-from pursuit import choices
 from pursuit.baselines.guidance import GuidancePrior  # noqa: F401  (the residual actor's prior)
+from pursuit.config import choices
 from pursuit.env.keys import ACTION, FEATURES, HIDDEN, LOC, OBS, RESIDUAL, SCALE, STATE, VALUE  # noqa: F401 (re-exported)
 from pursuit.training.activations import FastTanh
 

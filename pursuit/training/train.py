@@ -30,7 +30,7 @@ from torchrl.data import ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import set_recurrent_mode
 
 from pursuit.config import CONF_DIR as CONF_PATH
-from pursuit.config_checks import validate
+from pursuit.config.checks import validate
 from pursuit.devices import autocast, resolve_device, resolve_update_dtype
 from pursuit.errors import PursuitError
 from pursuit.extras import MissingExtraError

@@ -28,11 +28,11 @@ from pursuit.world.voxel_map import VoxelMap
 def preview_figure(voxel_map: VoxelMap, slices: int = 6):
     """A matplotlib figure: a 3D view of the occupied voxels coloured by height, beside `slices`
     horizontal cuts spread over the altitude range (two per altitude third for the default 6)."""
-    import matplotlib
+    import matplotlib  # heavy to import; loaded only when used
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import cm, colors
+    import matplotlib.pyplot as plt  # heavy to import; loaded only when used
+    from matplotlib import cm, colors  # heavy to import; loaded only when used
 
     occ = voxel_map.occupancy.numpy()
     nx, ny, nz = occ.shape

@@ -2,7 +2,7 @@
 
 The yaml files under ``conf/`` pick values; these dataclasses fix the keys and their types, so a
 typo'd key or a wrongly typed value fails when Hydra composes the config.
-``pursuit.config_checks.validate`` then checks what types cannot (ranges and choices) and raises
+``pursuit.config.checks.validate`` then checks what types cannot (ranges and choices) and raises
 :class:`ConfigError`, a one-line message.
 
 The ``env`` node is :class:`pursuit.env.config.EnvConfig`, imported rather than copied, so the env
@@ -25,11 +25,11 @@ from pursuit.errors import PursuitError
 def _conf_dir() -> Path:
     """The Hydra config folder: `conf/` beside the package in a clone or an editable install, and
     `pursuit/conf/` inside an installed wheel (pyproject maps the top-level conf/ there)."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "conf", here.parent / "conf"):
+    package = Path(__file__).resolve().parent.parent  # pursuit/
+    for candidate in (package / "conf", package.parent / "conf"):
         if (candidate / "config.yaml").is_file():
             return candidate
-    return here.parent / "conf"
+    return package.parent / "conf"
 
 
 CONF_DIR = _conf_dir()  # the one definition; apps, launchers and tests import it
