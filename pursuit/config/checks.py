@@ -107,6 +107,12 @@ def validate(cfg) -> None:
             raise ConfigError(
                 f"baseline.blocks has unknown or no blocks {unknown}; choose from {list(BLOCKS)}"
             )
+    for check in (_check_algorithm, _check_model, _check_train, _check_curriculum):
+        check(cfg)
+
+
+def _check_algorithm(cfg) -> None:
+    """The loss, the critic and PPO's coefficients."""
     _choice(cfg, "algorithm.name", choices.LOSSES)
     _choice(cfg, "algorithm.critic", choices.CRITICS)
     _choice(cfg, "algorithm.loss_critic_type", choices.CRITIC_LOSS_TYPES)
@@ -119,6 +125,10 @@ def validate(cfg) -> None:
     _positive(cfg, "algorithm.critic_coeff")
     if cfg.algorithm.target_kl is not None:
         _positive(cfg, "algorithm.target_kl")
+
+
+def _check_model(cfg) -> None:
+    """The networks, the residual actor's prior and its exploration."""
     _choice(cfg, "model.name", choices.MODELS)
     _choice(cfg, "train.update_dtype", choices.UPDATE_DTYPES)
     _choice(cfg, "model.activation", choices.ACTIVATIONS)
@@ -166,6 +176,10 @@ def validate(cfg) -> None:
                           "add it to baseline.blocks or set model.guidance_prior=false")
     _positive(cfg, "model.gru_hidden")
     _positive(cfg, "model.gru_layers")
+
+
+def _check_train(cfg) -> None:
+    """The batch, the update and the lr schedule."""
     _positive(cfg, "train.critic_burn_in_frames", allow_zero=True)
     for key in ("train.num_envs", "train.rollout_steps", "train.total_frames", "train.num_epochs",
                 "train.minibatch_size", "train.lr"):
@@ -201,6 +215,10 @@ def validate(cfg) -> None:
             f"model=gru samples whole rollout chunks: train.minibatch_size={cfg.train.minibatch_size} "
             f"must be >= train.rollout_steps={cfg.train.rollout_steps}"
         )
+
+
+def _check_curriculum(cfg) -> None:
+    """The curriculum's stages and promotion, the chase starts, the evader mix and the logger."""
     cur = cfg.train.curriculum
     _choice(cfg, "train.curriculum.start_stage", STAGES)
     _choice(cfg, "train.curriculum.final_stage", STAGES)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -279,88 +280,131 @@ def evaluate_suite(
         def env_factory(env_cfg, setting, n):
             return make_eval_env(source.config, env_cfg, setting, n, device=device)
 
-    def play(env, policy, env_cfg, setting, seed):
-        _reseed(env, seed_offset + seed)
-        # Compaction rebuilds the env, so it needs one whose running episodes it can move.
-        rebuild = None
-        if compact and hasattr(getattr(env, "base_env", None), "episode_state"):
-            def rebuild(n):
-                return env_factory(env_cfg, setting, n)
-        start = time.perf_counter()
-        outcome = run_episodes(env, policy, int(env_cfg.max_steps), deterministic=deterministic,
-                               rebuild=rebuild)
-        return outcome, time.perf_counter() - start
-
-    def write_seed(outcome, setting, seed, elapsed, dt, note=""):  # write_csv makes the folder
-        table = episode_table(
-            outcome, method=source.method, suite=suite.name, setting=setting, seed=seed, dt=dt
-        )
-        metrics.write_csv(table, out_dir / "settings" / setting.name / f"seed_{seed}.csv")
-        log(
-            f"[{setting.name}] seed {seed}: success {table['success'].mean():.3f}, collision "
-            f"{table['collision'].mean():.3f}, {len(table['seed']) / elapsed:.1f} episodes/s{note}"
-        )
-        return table
-
-    def missing(setting, seed):
-        d = out_dir / "settings" / setting.name
-        done = (d / "episodes.csv").is_file() and (d / "summary.json").is_file()
-        return not done and not (d / f"seed_{seed}.csv").is_file()
-
+    run = SuiteRun(source, suite, out_dir, num_episodes, env_overrides, env_factory, deterministic,
+                   seed_offset, compact, log)
     if pack:  # every seed's missing settings in one batch; the loop below then reads their files
         for seed in seed_list:
-            todo = [s for s in settings if missing(s, seed)]
-            if len(todo) < 2:
-                continue
-            packed = packed_setting(todo)
-            cfgs = [setting_env_config(source.env_config, s, env_overrides) for s in todo]
-            packed_cfg = setting_env_config(source.env_config, packed, env_overrides)
-            env = env_factory(packed_cfg, packed, len(todo) * num_episodes)
-            try:
-                apply_packing(env, suite.parameter, setting_values(suite.parameter, todo, cfgs), num_episodes)
-                policy = source.make_policy(env, packed_cfg)
-                outcome, elapsed = play(env, policy, packed_cfg, packed, seed)
-            finally:
-                env.close()
-            parts = split_outcome(outcome, len(todo), num_episodes)
-            for setting, cfg, part in zip(todo, cfgs, parts, strict=True):
-                note = f" (packed with {len(todo) - 1} more)"
-                write_seed(part, setting, seed, elapsed / len(todo), float(cfg.dt), note=note)
-
+            run.packed_run([s for s in settings if run.missing(s, seed)], seed)
     summaries: dict[str, dict] = {}
     tables = []
     for setting in settings:
-        setting_dir = out_dir / "settings" / setting.name
-        done_table, done_summary = setting_dir / "episodes.csv", setting_dir / "summary.json"
-        if done_table.is_file() and done_summary.is_file():
-            log(f"[{setting.name}] already evaluated, skipped")
-            tables.append(metrics.read_csv(done_table))
-            summaries[setting.name] = json.loads(done_summary.read_text())
-            continue
-        env_cfg = setting_env_config(source.env_config, setting, env_overrides)
-        env = None
-        seed_tables = []
-        for seed in seed_list:
-            seed_file = setting_dir / f"seed_{seed}.csv"
-            if seed_file.is_file():
-                seed_tables.append(metrics.read_csv(seed_file))
-                continue
-            if env is None:  # one env per setting, reseeded for each seed
-                env = env_factory(env_cfg, setting, num_episodes)
-                policy = source.make_policy(env, env_cfg)
-            outcome, elapsed = play(env, policy, env_cfg, setting, seed)
-            seed_tables.append(write_seed(outcome, setting, seed, elapsed, float(env_cfg.dt)))
-        if env is not None:
-            env.close()
-        table = metrics.concat_tables(seed_tables)
-        summary = metrics.summarise(table, **stats)
-        summary.update(setting=setting.name, value=setting.value, method=source.method, suite=suite.name)
-        metrics.write_csv(table, done_table)
-        _write_json(summary, done_summary)
-        if tracker is not None:
-            tracker.log_setting(setting.name, summary, table)
+        table, summary = run.finished_setting(setting)
+        if table is None:
+            table = metrics.concat_tables(run.per_setting(setting, seed_list))
+            summary = run.setting_done(setting, table, stats, tracker)
         tables.append(table)
         summaries[setting.name] = summary
     metrics.write_csv(metrics.concat_tables(tables), out_dir / "episodes.csv")
     _write_json({"meta": meta, "settings": summaries}, out_dir / "summary.json")
     return summaries
+
+
+@dataclass
+class SuiteRun:
+    """One `evaluate_suite` call's phases: a packed run of a seed's missing settings, a setting's
+    seeds one batch each, and a setting done (its table, summary and tracker row). Every file a
+    phase writes is one a later call of the same evaluation skips."""
+
+    source: PolicySource
+    suite: object
+    out_dir: Path
+    num_episodes: int
+    env_overrides: dict | None
+    env_factory: EnvFactory
+    deterministic: bool
+    seed_offset: int
+    compact: bool
+    log: Callable[[str], None]
+
+    def setting_dir(self, setting) -> Path:
+        return self.out_dir / "settings" / setting.name
+
+    def play(self, env, policy, env_cfg, setting, seed):
+        """One batch of episodes of `seed`: (outcome, seconds)."""
+        _reseed(env, self.seed_offset + seed)
+        # Compaction rebuilds the env, so it needs one whose running episodes it can move.
+        rebuild = None
+        if self.compact and hasattr(getattr(env, "base_env", None), "episode_state"):
+            def rebuild(n):
+                return self.env_factory(env_cfg, setting, n)
+        start = time.perf_counter()
+        outcome = run_episodes(env, policy, int(env_cfg.max_steps), deterministic=self.deterministic,
+                               rebuild=rebuild)
+        return outcome, time.perf_counter() - start
+
+    def write_seed(self, outcome, setting, seed, elapsed, dt, note=""):  # write_csv makes the folder
+        table = episode_table(
+            outcome, method=self.source.method, suite=self.suite.name, setting=setting, seed=seed, dt=dt
+        )
+        metrics.write_csv(table, self.setting_dir(setting) / f"seed_{seed}.csv")
+        self.log(
+            f"[{setting.name}] seed {seed}: success {table['success'].mean():.3f}, collision "
+            f"{table['collision'].mean():.3f}, {len(table['seed']) / elapsed:.1f} episodes/s{note}"
+        )
+        return table
+
+    def missing(self, setting, seed) -> bool:
+        d = self.setting_dir(setting)
+        done = (d / "episodes.csv").is_file() and (d / "summary.json").is_file()
+        return not done and not (d / f"seed_{seed}.csv").is_file()
+
+    def packed_run(self, todo: list, seed: int) -> None:
+        """The settings ``todo`` of one seed side by side in one batch (two at least), each written
+        as its own seed file (`pursuit.evaluation.packing`)."""
+        if len(todo) < 2:
+            return
+        base, overrides, num_episodes = self.source.env_config, self.env_overrides, self.num_episodes
+        packed = packed_setting(todo)
+        cfgs = [setting_env_config(base, s, overrides) for s in todo]
+        packed_cfg = setting_env_config(base, packed, overrides)
+        env = self.env_factory(packed_cfg, packed, len(todo) * num_episodes)
+        try:
+            apply_packing(env, self.suite.parameter, setting_values(self.suite.parameter, todo, cfgs),
+                          num_episodes)
+            policy = self.source.make_policy(env, packed_cfg)
+            outcome, elapsed = self.play(env, policy, packed_cfg, packed, seed)
+        finally:
+            env.close()
+        parts = split_outcome(outcome, len(todo), num_episodes)
+        for setting, cfg, part in zip(todo, cfgs, parts, strict=True):
+            note = f" (packed with {len(todo) - 1} more)"
+            self.write_seed(part, setting, seed, elapsed / len(todo), float(cfg.dt), note=note)
+
+    def finished_setting(self, setting):
+        """(table, summary) of a setting an earlier call finished, or (None, None)."""
+        d = self.setting_dir(setting)
+        if (d / "episodes.csv").is_file() and (d / "summary.json").is_file():
+            self.log(f"[{setting.name}] already evaluated, skipped")
+            return metrics.read_csv(d / "episodes.csv"), json.loads((d / "summary.json").read_text())
+        return None, None
+
+    def per_setting(self, setting, seed_list) -> list:
+        """Each seed's table of one setting: read when written, else played on one env per
+        setting, reseeded for each seed."""
+        env_cfg = setting_env_config(self.source.env_config, setting, self.env_overrides)
+        env = None
+        seed_tables = []
+        for seed in seed_list:
+            seed_file = self.setting_dir(setting) / f"seed_{seed}.csv"
+            if seed_file.is_file():
+                seed_tables.append(metrics.read_csv(seed_file))
+                continue
+            if env is None:
+                env = self.env_factory(env_cfg, setting, self.num_episodes)
+                policy = self.source.make_policy(env, env_cfg)
+            outcome, elapsed = self.play(env, policy, env_cfg, setting, seed)
+            seed_tables.append(self.write_seed(outcome, setting, seed, elapsed, float(env_cfg.dt)))
+        if env is not None:
+            env.close()
+        return seed_tables
+
+    def setting_done(self, setting, table, stats: dict, tracker) -> dict:
+        """A setting's episode table and summary written, and logged to ``tracker``; its summary."""
+        summary = metrics.summarise(table, **stats)
+        summary.update(setting=setting.name, value=setting.value, method=self.source.method,
+                       suite=self.suite.name)
+        metrics.write_csv(table, self.setting_dir(setting) / "episodes.csv")
+        _write_json(summary, self.setting_dir(setting) / "summary.json")
+        if tracker is not None:
+            tracker.log_setting(setting.name, summary, table)
+        return summary

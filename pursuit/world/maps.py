@@ -209,6 +209,14 @@ def _city(shape: tuple, seed: int, band_targets: tuple[float, float, float], clu
         x0, y0 = int(rng.integers(0, nx)), int(rng.integers(0, ny))
         return [(x0, x0 + sx, y0, y0 + sy, z0, min(z0 + sz, nz - 1))]
 
+    _fill_to_targets(occ, count, target, candidate, edges, band_of_z)
+    return occ
+
+
+def _fill_to_targets(occ, count, target, candidate, edges, band_of_z) -> None:
+    """Add ``candidate()``'s clutter to ``occ`` (in place, ``count`` with it) while it fits every
+    band's target, until the upper bands are within a voxel or two of theirs."""
+    nx, ny, nz = occ.shape
     slack = 2.0  # voxels: stop as close to the targets as single-voxel items allow
     for _ in range(20000):
         if np.all(count[1:] >= target[1:] - slack):
@@ -229,7 +237,6 @@ def _city(shape: tuple, seed: int, band_targets: tuple[float, float, float], clu
         if add.sum() and np.all((add == 0) | (count + add <= target)):
             occ[window] |= trial
             count += add
-    return occ
 
 
 def stage5_map(seed: int = DEFAULT_STAGE5_SEED) -> VoxelMap:
