@@ -85,10 +85,10 @@ def print_error(prog: str, err: BaseException) -> int:
 
 def refuse(prog: str, exc: BaseException) -> int:
     """The one rule: bad input or an unwritable output as one line (exit code 2); a bug re-raised."""
+    if is_bad_input(exc):  # first: Hydra's MissingConfigException is an OSError too
+        return print_error(prog, exc)
     if isinstance(exc, OSError):
         return print_error(prog, OutputError(os_error_line(exc)))
-    if is_bad_input(exc):
-        return print_error(prog, exc)
     raise exc
 
 
