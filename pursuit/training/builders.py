@@ -11,13 +11,16 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
+from torchrl.data import ReplayBuffer, SamplerWithoutReplacement
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.objectives import ValueEstimators
 
 from pursuit.baselines.priors import make_prior
 from pursuit.config import Config, choices, observation_blocks
-from pursuit.env import PursuitEnv  # the env and transforms are imported late: heavy, and
+from pursuit.devices import resolve_device
+from pursuit.env import PursuitEnv
 from pursuit.env.keys import ACTION, LOG_PROB, OBS, REWARD, STATE, VALUE
+from pursuit.training import checkpoint as ckpt
 from pursuit.training import models
 from pursuit.training.checkpoint import (
     CheckpointError,
@@ -25,7 +28,11 @@ from pursuit.training.checkpoint import (
     compatibility_signature,
     load_checkpoint,
 )
-from pursuit.transforms import ObservationMask, VisibilityGate  # not needed to validate a config
+from pursuit.training.curriculum import Curriculum
+from pursuit.training.lr_schedules import lr_factor
+from pursuit.training.row_storage import RowGatherStorage
+from pursuit.training.run import Run
+from pursuit.transforms import ObservationMask, VisibilityGate
 
 LOSSES = choices.LOSSES
 SHIFTED_BUDGET = 2  # extra critic slots per rollout for the shifted GAE (see make_loss)
@@ -193,3 +200,45 @@ def signature(cfg, env) -> dict:
     d = env_dims(env)
     return compatibility_signature(cfg, d["obs_dim"], d["state_dim"], d["n_agents"], d["action_dim"])
 
+
+
+def build_run(cfg, output_dir: Path) -> Run:
+    """A training run from its config, in one call: threads and device, the checkpoint
+    ``train.resume`` names (loaded, not yet restored: ``checkpoint.resume``), the curriculum (burn-in:
+    one episode's time limit before a success promotion), the seeded env, policy, critic, loss,
+    Adam and the lr schedule."""
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+    device = resolve_device(cfg.device)
+    n_iterations = max(1, cfg.train.total_frames // (cfg.train.num_envs * cfg.train.rollout_steps))
+    resume_path = ckpt.resolve_resume(cfg.train.resume, output_dir, cfg.baseline.name, cfg.seed)
+    payload = ckpt.load_checkpoint(resume_path) if resume_path is not None else None
+    curriculum = Curriculum.from_config(cfg.train.curriculum, burn_in=cfg.env.max_steps)
+    env = make_env(cfg, cfg.train.num_envs, device)
+    env.set_seed(cfg.seed)
+    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
+    loss_module = make_loss(cfg, policy, critic)
+    optim = torch.optim.Adam(loss_module.parameters(), cfg.train.lr)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optim, lr_factor(cfg.train, n_iterations))
+    stored = config_from_yaml(payload["config"]) if payload is not None else None
+    return Run(cfg, Path(output_dir), device, env, policy, critic, loss_module, optim, scheduler, curriculum,
+               signature(cfg, env), n_iterations, resume_path, payload, stored)
+
+
+def make_collector(run: Run) -> Collector:
+    """torchrl's collector over the run's env and policy, for the iterations left."""
+    return Collector(
+        run.env, run.policy, device=run.device, storing_device=run.device,
+        frames_per_batch=run.frames_per_batch,
+        total_frames=(run.n_iterations - run.iteration) * run.frames_per_batch,
+        auto_register_policy_transforms=False,  # make_env adds the GRU's InitTracker and primer
+        compile_policy=True if run.cfg.train.compile else None,
+    )  # fmt: skip
+
+
+def make_replay_buffer(run: Run) -> ReplayBuffer:
+    """The batch's minibatches without replacement; recurrent ones are whole [rollout_steps]
+    chunks, so the storage holds one per sub-env."""
+    chunk = run.cfg.train.rollout_steps if run.recurrent else 1
+    return ReplayBuffer(storage=RowGatherStorage(run.frames_per_batch // chunk, device=run.device),
+                        sampler=SamplerWithoutReplacement(), batch_size=run.cfg.train.minibatch_size // chunk)

@@ -349,15 +349,32 @@ def _first_difference(a, b, prefix: str = "") -> str | None:
     return None if a == b else prefix.rstrip(".")
 
 
-def continue_run(payload: dict, path, env, collector) -> bool:
+def resume(run) -> None:
+    """Restore the checkpoint a freshly built run (``builders.build_run``) loaded: weights, Adam, the
+    lr schedule, the curriculum and the counters (``restore_training``)."""
+    run.iteration, run.frames = restore_training(run.payload, run.resume_path, run.cfg, run.stored_cfg,
+                                                 run.signature, run.loss_module, run.optim, run.scheduler,
+                                                 run.curriculum)
+
+
+def continue_run(run) -> bool:
     """After the collector is built (which reset the envs): the checkpoint's random state and
     running episodes replace that, so the run continues where the unbroken one is. False (and the
     collector reset) when the checkpoint holds no episodes this env can continue."""
-    restore_rng_state(payload["rng"], env_generators(env))
-    if continue_episodes(payload.get("episodes"), env, collector):
+    restore_rng_state(run.payload["rng"], env_generators(run.env))
+    if continue_episodes(run.payload.get("episodes"), run.env, run.collector):
         return True
-    collector.reset()
+    run.collector.reset()
     return False
+
+
+def save(run, metrics: dict, periodic: bool) -> Path:
+    """Checkpoint a run, with its episodes in flight (a resume continues them, so none is cut)."""
+    state = training_payload(run.cfg, run.iteration, run.frames, run.signature, run.policy, run.critic,
+                             run.loss_module, run.optim, run.scheduler, run.curriculum, run.env,
+                             run.collector, metrics)
+    return save_checkpoint(state, run.checkpoint_dir, run.iteration, keep=run.cfg.train.keep_checkpoints,
+                           periodic=periodic)
 
 
 def release_copy(src: str | Path, dst_dir: str | Path) -> Path:

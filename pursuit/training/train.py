@@ -25,32 +25,20 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
-from torchrl.collectors import Collector
-from torchrl.data import ReplayBuffer, SamplerWithoutReplacement
 from torchrl.modules import set_recurrent_mode
 
 from pursuit.config import CONF_DIR as CONF_PATH
 from pursuit.config.checks import validate
-from pursuit.devices import autocast, resolve_device, resolve_update_dtype
+from pursuit.devices import autocast, resolve_update_dtype
 from pursuit.errors import PursuitError
 from pursuit.extras import MissingExtraError
 from pursuit.front_door import run_hydra
 from pursuit.training import checkpoint as ckpt
-from pursuit.training.builders import (
-    config_from_yaml,
-    make_critic,
-    make_env,
-    make_loss,
-    make_policy,
-    set_stage,
-    signature,
-)
+from pursuit.training.builders import build_run, make_collector, make_replay_buffer, set_stage
 from pursuit.training.chase_starts import set_chase_starts
-from pursuit.training.curriculum import Curriculum
 from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
-from pursuit.training.lr_schedules import current_lr, lr_factor, step_schedule
+from pursuit.training.lr_schedules import current_lr, step_schedule
 from pursuit.training.models import ResidualCommand
-from pursuit.training.row_storage import RowGatherStorage
 from pursuit.training.run_checks import check_arguments, check_run, interrupted_line
 from pursuit.world.cache import remove_orphan_temp_files
 
@@ -63,136 +51,120 @@ DIAGNOSTIC_KEYS = ("entropy", "kl_approx", "clip_fraction", "explained_variance"
 def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     """Train one run; returns the last iteration's metrics."""
     validate(cfg)
-    output_dir = Path(output_dir)
     seed_everything(cfg.seed)
-    if cfg.train.threads:
-        torch.set_num_threads(cfg.train.threads)
-    device = resolve_device(cfg.device)
-    recurrent = cfg.model.name == "gru"
-    frames_per_batch = cfg.train.num_envs * cfg.train.rollout_steps
-    n_iterations = max(1, cfg.train.total_frames // frames_per_batch)
-    resume_path = ckpt.resolve_resume(cfg.train.resume, output_dir, cfg.baseline.name, cfg.seed)
-    payload = ckpt.load_checkpoint(resume_path) if resume_path is not None else None
-
-    # Env, curriculum (burn-in: one episode's time limit before a success promotion), models, loss
-    curriculum = Curriculum.from_config(cfg.train.curriculum, burn_in=cfg.env.max_steps)
-    env = make_env(cfg, cfg.train.num_envs, device)
-    env.set_seed(cfg.seed)
-    policy, critic = make_policy(cfg, env), make_critic(cfg, env)
-    loss_module = make_loss(cfg, policy, critic)
-    optim = torch.optim.Adam(loss_module.parameters(), cfg.train.lr)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optim, lr_factor(cfg.train, n_iterations))
-    iteration, frames = 0, 0
-    if payload is not None:
-        stored = config_from_yaml(payload["config"])
-        iteration, frames = ckpt.restore_training(payload, resume_path, cfg, stored, signature(cfg, env),
-                                                  loss_module, optim, scheduler, curriculum)
-        say(f"resuming {resume_path} at iteration {iteration}, {frames} frames")
+    run = build_run(cfg, output_dir)  # env, policy, critic, loss, Adam, lr schedule, curriculum
+    env, policy, loss_module, curriculum = run.env, run.policy, run.loss_module, run.curriculum
+    if run.payload is not None:
+        ckpt.resume(run)
+        say(f"resuming {run.resume_path} at iteration {run.iteration}, {run.frames} frames")
     set_stage(env, curriculum.stage)
-    set_chase_starts(env, cfg, curriculum.stage, device)  # train.chase_starts: a pool per stage
-    set_exploration_std(policy, cfg.model, frames, cfg.train.total_frames)
-    if iteration >= n_iterations:
-        say(f"{resume_path} already holds all {n_iterations} iterations; nothing to do")
-        return payload["metrics"]
-
-    collector = Collector(
-        env, policy, device=device, storing_device=device, frames_per_batch=frames_per_batch,
-        total_frames=(n_iterations - iteration) * frames_per_batch,
-        auto_register_policy_transforms=False,  # make_env adds the GRU's InitTracker and primer
-        compile_policy=True if cfg.train.compile else None,
-    )  # fmt: skip
-    if payload is not None and not ckpt.continue_run(payload, resume_path, env, collector):
-        say(f"{resume_path} holds no running episodes of {cfg.train.num_envs} sub-envs; starting fresh ones")
-    # Recurrent minibatches are whole [rollout_steps] chunks, so the storage holds one per sub-env.
-    chunk = cfg.train.rollout_steps if recurrent else 1
-    replay_buffer = ReplayBuffer(storage=RowGatherStorage(frames_per_batch // chunk, device=device),
-                                 sampler=SamplerWithoutReplacement(),
-                                 batch_size=cfg.train.minibatch_size // chunk)
-    planned_steps = cfg.train.num_epochs * (frames_per_batch // cfg.train.minibatch_size)
+    set_chase_starts(env, cfg, curriculum.stage, run.device)  # train.chase_starts: a pool per stage
+    set_exploration_std(policy, cfg.model, run.frames, cfg.train.total_frames)
+    if run.finished:
+        say(f"{run.resume_path} already holds all {run.n_iterations} iterations; nothing to do")
+        return run.payload["metrics"]
+    collector = run.collector = make_collector(run)
+    if run.payload is not None and not ckpt.continue_run(run):
+        say(f"{run.resume_path} holds no running episodes of {cfg.train.num_envs} sub-envs; "
+            "starting fresh ones")
+    replay_buffer = make_replay_buffer(run)
     train_keys = train_keys_of(loss_module)
-    # What the update runs in, recorded in the config the logger and the checkpoints store.
-    stored_dtype = config_from_yaml(payload["config"]).train.update_dtype if payload is not None else None
-    cfg.train.update_dtype, line = resolve_update_dtype(cfg.train.update_dtype, device, stored_dtype)
-    if line is not None:
-        say(line)
-    bf16 = cfg.train.update_dtype == "bfloat16"
-    update = make_update(loss_module, optim, cfg.train.max_grad_norm, bf16)
-    critic_update = make_update(loss_module, optim, cfg.train.max_grad_norm, bf16, actor=False)
-    if cfg.train.compile:  # as torchrl's PPO recipes do: the loss, backward, clip and Adam step
-        update, critic_update = torch.compile(update), torch.compile(critic_update)
-
-    logger = make_logger(cfg, output_dir, {"resumed_from": str(resume_path) if resume_path else None})
-    checkpoint_dir = output_dir / "checkpoints"
-    remove_orphan_temp_files(checkpoint_dir)  # left by a run of this folder killed mid-write
+    update, critic_update = make_updates(run)
+    resumed_from = str(run.resume_path) if run.resume_path else None
+    logger = make_logger(cfg, run.output_dir, {"resumed_from": resumed_from})
+    remove_orphan_temp_files(run.checkpoint_dir)  # left by a run of this folder killed mid-write
     run_start = iteration_start = time.perf_counter()
     deadline = run_start + 60.0 * cfg.train.time_limit_min if cfg.train.time_limit_min else None
-    progress = Progress(cfg.train, n_iterations * frames_per_batch, frames, run_start, output_dir, deadline)
+    progress = Progress(cfg.train, run.n_iterations * run.frames_per_batch, run.frames, run_start,
+                        run.output_dir, deadline)
     metrics: dict = {}
     for data in collector:
         times = {"collect": time.perf_counter() - iteration_start}
-        iteration += 1
-        frames += data.numel()
-        with torch.no_grad():  # no params: the shifted single call needs the critic as it is
+        run.iteration += 1
+        run.frames += data.numel()
+        with torch.no_grad():  # GAE; no params: the shifted single call needs the critic as it is
             loss_module.value_estimator(data)
         replay_buffer.empty()
         # The loss reads a few of the ~65 keys a batch carries: sampling only those copies less.
         train_data = data.select(*train_keys, strict=False)
-        replay_buffer.extend(train_data if recurrent else train_data.reshape(-1))
+        replay_buffer.extend(train_data if run.recurrent else train_data.reshape(-1))
         update_start = time.perf_counter()
-        actor_learns = frames > critic_burn_in_end(curriculum, cfg.train.critic_burn_in_frames)
-        with set_recurrent_mode(recurrent):
+        actor_learns = run.frames > critic_burn_in_end(curriculum, cfg.train.critic_burn_in_frames)
+        with set_recurrent_mode(run.recurrent):
             training_tds = ppo_epochs(update if actor_learns else critic_update, replay_buffer,
-                                      planned_steps, cfg.algorithm.target_kl)
-        if not all(bool(torch.isfinite(p).all()) for p in loss_module.parameters()):
-            # A backstop behind make_update's skip: a run whose weights are gone writes no
-            # checkpoint over the good ones and stops, rather than play out its budget on NaN.
-            last = checkpoint_dir / "last.pt"
-            raise DivergedError(
-                f"iteration {iteration}: the networks' parameters are not finite (the run diverged) and "
-                f"nothing after {'the last checkpoint, ' + str(last) if last.is_file() else 'the start'} "
-                f"is saved; resume from it with train.resume=<checkpoint> or change the settings")
+                                      run.planned_steps, cfg.algorithm.target_kl)
+        check_finite(run)
         if actor_learns:  # the adaptive lr reads the actor's KL, which a burn-in holds at zero
-            step_schedule(scheduler, training_tds)
+            step_schedule(run.scheduler, training_tds)
         # After the update, which read this batch's log-probabilities at the std that sampled it.
-        explore_std = set_exploration_std(policy, cfg.model, frames, cfg.train.total_frames)
+        explore_std = set_exploration_std(policy, cfg.model, run.frames, cfg.train.total_frames)
         collector.update_policy_weights_()
         times["update"] = time.perf_counter() - update_start
-
-        if curriculum.record(data, (iteration - 1) * cfg.train.rollout_steps):
+        if curriculum.record(data, (run.iteration - 1) * cfg.train.rollout_steps):  # promote
             set_stage(env, curriculum.stage)
-            set_chase_starts(env, cfg, curriculum.stage, device)
-            progress.write(f"pursuit-train: stage {curriculum.stage} at {frames} frames "
+            set_chase_starts(env, cfg, curriculum.stage, run.device)
+            progress.write(f"pursuit-train: stage {curriculum.stage} at {run.frames} frames "
                            f"({(time.perf_counter() - run_start) / 60.0:.1f} min), "
                            f"promoted by {curriculum.promotion_reasons[-1]}")
         now = time.perf_counter()
         times.update(iteration=now - iteration_start, elapsed=now - run_start)
-        metrics = batch_metrics(data, training_tds, planned_steps, current_lr(optim), curriculum, times,
-                                frames, iteration, cfg.model.residual_scale,
-                                gated=cfg.train.curriculum.visibility_gate)
-        metrics["train/actor_learns"] = float(actor_learns)
-        if explore_std is not None:
-            metrics["train/explore_std"] = explore_std  # the std the next batch samples at
-        if logger is not None and iteration % cfg.logger.log_every == 0:
-            logger.log_metrics(metrics, step=frames)
-        progress.update(data.numel(), frames, metrics, now)
-
-        # Checkpoint, with the episodes in flight: a resume continues them, so none is cut.
+        metrics = iteration_metrics(run, data, training_tds, times, actor_learns, explore_std)
+        if logger is not None and run.iteration % cfg.logger.log_every == 0:
+            logger.log_metrics(metrics, step=run.frames)
+        progress.update(data.numel(), run.frames, metrics, now)
         out_of_time = deadline is not None and time.perf_counter() >= deadline
-        periodic = cfg.train.checkpoint_every > 0 and iteration % cfg.train.checkpoint_every == 0
-        if periodic or out_of_time or iteration >= n_iterations:
-            state = ckpt.training_payload(cfg, iteration, frames, signature(cfg, env), policy, critic,
-                                          loss_module, optim, scheduler, curriculum, env, collector, metrics)
-            ckpt.save_checkpoint(state, checkpoint_dir, iteration, keep=cfg.train.keep_checkpoints,
-                                 periodic=periodic)
+        periodic = cfg.train.checkpoint_every > 0 and run.iteration % cfg.train.checkpoint_every == 0
+        if periodic or out_of_time or run.finished:
+            ckpt.save(run, metrics, periodic=periodic)
         if out_of_time:
-            say(f"time limit of {cfg.train.time_limit_min} min reached at {frames} frames")
+            say(f"time limit of {cfg.train.time_limit_min} min reached at {run.frames} frames")
             break
         iteration_start = time.perf_counter()
-
-    progress.close(checkpoint_dir / ckpt.LAST, cfg)  # the summary: the checkpoint, how to evaluate it
+    progress.close(run.checkpoint_dir / ckpt.LAST, cfg)  # the summary: the checkpoint, how to evaluate it
     collector.shutdown()
     if logger is not None:
         logger.close()
+    return metrics
+
+
+def make_updates(run) -> tuple:
+    """The PPO step and the critic-only step (``train.critic_burn_in_frames``) in the dtype the run
+    resolves (recorded in the config the logger and the checkpoints store; a resume keeps the
+    checkpoint's), compiled as torchrl's PPO recipes do with ``train.compile``."""
+    cfg = run.cfg
+    stored_dtype = run.stored_cfg.train.update_dtype if run.stored_cfg is not None else None
+    cfg.train.update_dtype, line = resolve_update_dtype(cfg.train.update_dtype, run.device, stored_dtype)
+    if line is not None:
+        say(line)
+    bf16 = cfg.train.update_dtype == "bfloat16"
+    update = make_update(run.loss_module, run.optim, cfg.train.max_grad_norm, bf16)
+    critic_update = make_update(run.loss_module, run.optim, cfg.train.max_grad_norm, bf16, actor=False)
+    if cfg.train.compile:  # the loss, backward, clip and Adam step
+        update, critic_update = torch.compile(update), torch.compile(critic_update)
+    return update, critic_update
+
+
+def check_finite(run) -> None:
+    """A backstop behind make_update's skip: a run whose weights are gone writes no checkpoint
+    over the good ones and stops, rather than play out its budget on NaN."""
+    if all(bool(torch.isfinite(p).all()) for p in run.loss_module.parameters()):
+        return
+    last = run.checkpoint_dir / "last.pt"
+    raise DivergedError(
+        f"iteration {run.iteration}: the networks' parameters are not finite (the run diverged) and "
+        f"nothing after {'the last checkpoint, ' + str(last) if last.is_file() else 'the start'} "
+        f"is saved; resume from it with train.resume=<checkpoint> or change the settings")
+
+
+def iteration_metrics(run, data, training_tds, times, actor_learns: bool, explore_std) -> dict:
+    """The iteration's row of the train log (logging_utils.batch_metrics and the update's state)."""
+    cfg = run.cfg
+    metrics = batch_metrics(data, training_tds, run.planned_steps, current_lr(run.optim), run.curriculum,
+                            times, run.frames, run.iteration, cfg.model.residual_scale,
+                            gated=cfg.train.curriculum.visibility_gate)
+    metrics["train/actor_learns"] = float(actor_learns)
+    if explore_std is not None:
+        metrics["train/explore_std"] = explore_std  # the std the next batch samples at
     return metrics
 
 
