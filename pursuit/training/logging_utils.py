@@ -25,6 +25,7 @@ EPISODE_FLAGS = ("success", "clean_success", "collision", "timeout")
 METRIC_KEYS = frozenset({
     "episode/count", "episode/success", "episode/clean_success", "episode/collision", "episode/timeout",
     "episode/length", "episode/return", "episode/explored_ratio", "env/explored_ratio", "env/nan_actions",
+    "episode/per_M_frames", "episode/captures_per_M_frames", "episode/chase_starts", "episode/chase_success",
     *(f"train/{k}" for k in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx",
                              "clip_fraction", "explained_variance", "ESS", "grad_norm", "critic_grad_norm",
                              "update_fraction", "skipped_steps", "lr", "actor_learns", "explore_std")),
