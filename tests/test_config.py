@@ -53,6 +53,22 @@ def test_every_baseline_file_is_known_or_a_config_only_ablation():
         assert cfg.baseline.name == extra
 
 
+def registry_matches_config(name: str, cfg) -> None:
+    """The baseline's registry entry says what its composed yaml sets."""
+    from pursuit.baselines.registry import LEARNED, baselines
+
+    entry = baselines()[name]
+    assert cfg.baseline.name == name and cfg.env.guidance == entry.guidance, name
+    if name in LEARNED and entry.blocks is not None:
+        assert tuple(cfg.baseline.blocks) == entry.blocks, name
+    else:
+        assert cfg.baseline.blocks is None and cfg.baseline.profile == entry.profile, name
+    if name in LEARNED:
+        checks.validate(cfg)
+        assert (cfg.env.credit, cfg.algorithm.name, cfg.algorithm.critic) == (
+            entry.credit, entry.algorithm, entry.critic), name
+
+
 def test_the_baseline_registry_and_the_baseline_configs_say_the_same():
     """One entry per conf/baseline yaml and one yaml per entry (but the code-only RANDOM), each
     composing to the entry's profile or blocks, guidance, and (learned) credit, loss and critic."""
@@ -61,21 +77,59 @@ def test_the_baseline_registry_and_the_baseline_configs_say_the_same():
     files = {p.stem for p in (Path(CONF) / "baseline").glob("*.yaml")}
     assert files == {n for n, b in baselines().items() if getattr(b, "config_file", True)}
     assert not set(LEARNED) & set(SCRIPTED)
-    for name, entry in baselines().items():
-        if name not in files:
-            continue
-        cfg = make(f"baseline={name}")
-        assert cfg.baseline.name == name and cfg.env.guidance == entry.guidance, name
-        if entry.__class__.__name__ == "LearnedBaseline" and entry.blocks is not None:
-            assert tuple(cfg.baseline.blocks) == entry.blocks, name
-        else:
-            assert cfg.baseline.blocks is None and cfg.baseline.profile == entry.profile, name
-        if name in LEARNED:
-            checks.validate(cfg)
-            assert (cfg.env.credit, cfg.algorithm.name, cfg.algorithm.critic) == (
-                entry.credit, entry.algorithm, entry.critic), name
+    for name in sorted(files):
+        registry_matches_config(name, make(f"baseline={name}"))
     # the registry's learned paper rows are SPEC §8's, typed out above
     assert [n for n, b in LEARNED.items() if b.paper_row] == list(SPEC_BASELINES)
+
+
+def test_a_registry_entry_that_disagrees_with_its_yaml_is_caught():
+    from dataclasses import replace
+
+    from pursuit.baselines import registry
+
+    good = registry.LEARNED["euclidean"]
+    registry.LEARNED["euclidean"] = replace(good, credit="no_gate")
+    try:
+        with pytest.raises(AssertionError):
+            registry_matches_config("euclidean", make("baseline=euclidean"))
+    finally:
+        registry.LEARNED["euclidean"] = good
+
+
+def test_the_new_learned_baseline_of_docs_training_is_one_yaml_and_one_registry_entry(tmp_path):
+    """docs/training.md's example, as written there: its yaml in a copy of conf/ and its entry in
+    the registry make a baseline that validates, matches, trains (one tiny batch) and is named."""
+    import re
+    import shutil
+
+    from hydra.core.global_hydra import GlobalHydra
+
+    from pursuit.baselines import registry
+    from pursuit.reporting.tables import display_name
+    from pursuit.training.train import train
+
+    doc = (Path(CONF).parent / "docs" / "training.md").read_text()
+    section = doc[doc.index("### A new learned baseline"):]
+    yaml_text = re.search(r"```yaml\n(.*?)```", section, re.S).group(1)
+    entry_text = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    conf = tmp_path / "conf"
+    shutil.copytree(CONF, conf)
+    (conf / "baseline" / "euclidean_no_gate.yaml").write_text(yaml_text)
+    entry = eval(entry_text, vars(registry))  # the docs' entry, comment line and all
+    registry.LEARNED[entry.name] = entry
+    try:
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(conf), version_base=None):
+            cfg = compose("config", overrides=[f"baseline={entry.name}", "+experiment=tiny",
+                                               "train.total_frames=1", "train.progress=false"])
+        registry_matches_config(entry.name, cfg)
+        assert (cfg.env.guidance, cfg.env.credit, obs_dims(cfg)) == ("euclidean", "no_gate", 50)
+        assert display_name(entry.name) == "EUCLIDEAN-NO-GATE"
+        metrics = train(cfg, tmp_path / "run")
+        assert metrics["iteration"] == 1 and (tmp_path / "run" / "checkpoints" / "last.pt").is_file()
+    finally:
+        del registry.LEARNED[entry.name]
 
 
 def test_the_registry_names_the_papers_rows_in_its_order():
