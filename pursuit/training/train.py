@@ -218,19 +218,13 @@ def say(line: str) -> None:
 def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = False, actor: bool = True):
     """One PPO step on a minibatch, returning its losses and diagnostics, detached.
 
-    Actor and critic gradients are clipped apart, each to ``max_grad_norm``: under one clip over
-    both the actor's larger gradients also scaled the critic's down 4-5x (docs/training.md,
-    "Gradient clipping"). ``grad_norm`` and ``critic_grad_norm`` are the norms before clipping.
-    ``bf16``: the loss forward under torch.autocast in bfloat16 (``train.update_dtype``); the
-    backward runs outside it, as torch's autocast recipe says. ``actor=False``: the critic's loss
-    alone (``train.critic_burn_in_frames``); the actor's parameters get no gradient, so Adam leaves
-    them as they are.
-
-    A step whose gradients are not finite is skipped: no optimiser step, the parameters and Adam's
-    moments kept, ``skipped`` 1 in its diagnostics. One NaN gradient (from the prior's braking,
-    since fixed there: ``braked``), clipped and stepped, had turned every parameter of a run into
-    NaN (LOCAL-NO-GATE, 2026-12-22); the skip keeps any such step from doing so again. On finite
-    gradients the step is the usual one, bit for bit."""
+    Actor and critic gradients are clipped apart, each to ``max_grad_norm`` (one clip over both
+    let the actor's larger gradients shrink the critic's steps); ``grad_norm`` and
+    ``critic_grad_norm`` are the norms before clipping. ``bf16``: the loss forward under
+    torch.autocast in bfloat16, the backward outside it (torch's autocast recipe). ``actor=False``:
+    the critic's loss alone (``train.critic_burn_in_frames``). A step whose gradients are not finite
+    is skipped (``skipped`` 1), so one NaN gradient cannot spread to every parameter; the incident
+    that made it a rule is in docs/training.md ("Learning") and its dated note."""
     actor_params = list(loss_module.actor_network_params.values(True, True))
     critic_params = list(loss_module.critic_network_params.values(True, True))
     max_norm = max_grad_norm or float("inf")
