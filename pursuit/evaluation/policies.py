@@ -14,10 +14,15 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from pursuit.baselines.registry import SCRIPTED as REGISTRY
-from pursuit.baselines.registry import RandomPolicy  # noqa: F401  (re-exported)
+from pursuit.baselines.registry import (
+    SCRIPTED,
+    RandomPolicy,  # noqa: F401  (re-exported)
+)
+from pursuit.config import Config
 from pursuit.evaluation.config import EvalConfigError
 from pursuit.names import plain_name
+from pursuit.training.builders import config_from_yaml, policy_from_checkpoint
+from pursuit.training.checkpoint import LAST, checkpoint_file, load_checkpoint
 
 
 @dataclass
@@ -35,13 +40,8 @@ class PolicySource:
         return self.config.env
 
 
-SCRIPTED = tuple(REGISTRY)  # the scripted policies' names (pursuit.baselines.registry)
-
-
 def scripted_config(name: str, profile: str = "full") -> DictConfig:
     """A run config (pursuit.config.Config defaults) for a policy that needs no training."""
-    from pursuit.config import Config
-
     cfg = OmegaConf.structured(Config)
     cfg.baseline.name = name
     cfg.baseline.profile = profile
@@ -50,12 +50,12 @@ def scripted_config(name: str, profile: str = "full") -> DictConfig:
 
 def scripted_source(name: str) -> PolicySource:
     """A scripted baseline of the registry (pursuit.baselines.registry) as a policy source."""
-    if name not in REGISTRY:
+    if name not in SCRIPTED:
         raise EvalConfigError(
             f"baseline={name} is not a scripted policy ({', '.join(SCRIPTED)}); "
             "evaluate a trained one with checkpoint=PATH"
         )
-    entry = REGISTRY[name]
+    entry = SCRIPTED[name]
     cfg = scripted_config(name, entry.profile)
     cfg.env.guidance = entry.guidance
     return PolicySource(name, entry.profile, cfg, lambda env, env_cfg: entry.make(env, env_cfg, cfg),
@@ -64,9 +64,6 @@ def scripted_source(name: str) -> PolicySource:
 
 def checkpoint_source(path: str, device: str = "cpu") -> PolicySource:
     """A trained policy: the checkpoint's own config rebuilds the actor, its weights are loaded."""
-    from pursuit.training.builders import config_from_yaml, policy_from_checkpoint
-    from pursuit.training.checkpoint import LAST, checkpoint_file, load_checkpoint
-
     file = checkpoint_file(path)
     if file is None:
         raise EvalConfigError(

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import difflib
 import math
+import time
 from pathlib import Path
 
 import torch
@@ -11,7 +13,9 @@ from torchrl.record.loggers import Logger, get_logger
 
 from pursuit.config import ConfigError
 from pursuit.env.keys import LOC, RESIDUAL, SCALE
+from pursuit.extras import require_extra
 from pursuit.names import inside, plain_name
+from pursuit.training.run_log import RunLog
 
 EPISODE_FLAGS = ("success", "clean_success", "collision", "timeout")
 
@@ -21,6 +25,7 @@ EPISODE_FLAGS = ("success", "clean_success", "collision", "timeout")
 METRIC_KEYS = frozenset({
     "episode/count", "episode/success", "episode/clean_success", "episode/collision", "episode/timeout",
     "episode/length", "episode/return", "episode/explored_ratio", "env/explored_ratio", "env/nan_actions",
+    "episode/per_M_frames", "episode/captures_per_M_frames", "episode/chase_starts", "episode/chase_success",
     *(f"train/{k}" for k in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx",
                              "clip_fraction", "explained_variance", "ESS", "grad_norm", "critic_grad_norm",
                              "update_fraction", "skipped_steps", "lr", "actor_learns", "explore_std")),
@@ -34,7 +39,6 @@ def check_objective(key: str) -> None:
     """``train.objective`` names a logged metric; a mistyped one wrote {"value": null} unnoticed."""
     if key in METRIC_KEYS or (key.startswith("reward/") and len(key) > len("reward/")):
         return
-    import difflib
 
     near = difflib.get_close_matches(key, sorted(METRIC_KEYS), n=1)
     hint = f"did you mean {near[0]}?" if near else "e.g. curriculum/recent_success or episode/success"
@@ -68,7 +72,6 @@ def make_logger(cfg, output_dir: str | Path, extra_config: dict | None = None) -
         return get_logger("wandb", logger_name=str(output_dir), experiment_name=name,
                           wandb_kwargs=wandb_kwargs)
     if backend == "tensorboard":
-        from pursuit.extras import require_extra
 
         require_extra("tensorboard", "tensorboard", "logger=tensorboard")
     log_dir = Path(output_dir) / backend
@@ -205,9 +208,7 @@ class Progress:
 
     def __init__(self, train_cfg, total_frames: int, frames: int, start: float,
                  output_dir: str | Path | None = None, deadline: float | None = None):
-        from tqdm import tqdm
-
-        from pursuit.training.run_log import RunLog
+        from tqdm import tqdm  # heavy to import; loaded only when used
 
         self.timed = bool(train_cfg.time_limit_min)
         self.start = start
@@ -251,8 +252,6 @@ class Progress:
     def close(self, checkpoint: Path | None = None, cfg=None) -> None:
         """Close the bar; with ``cfg``, end the log with the run's summary (``checkpoint``: its
         last checkpoint file)."""
-        import time
-
         self.bar.close()
         if self.log is not None and cfg is not None:
             self.log.summary(checkpoint, time.perf_counter(), cfg)

@@ -20,8 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pursuit.cli_args import os_error_line
-from pursuit.errors import PursuitError
+from pursuit.front_door import run_command
 from pursuit.world.maps import NAMED_MAPS, STAGE5_BAND_TARGETS, load_map, stage5_map
 from pursuit.world.voxel_map import VoxelMap
 
@@ -29,11 +28,11 @@ from pursuit.world.voxel_map import VoxelMap
 def preview_figure(voxel_map: VoxelMap, slices: int = 6):
     """A matplotlib figure: a 3D view of the occupied voxels coloured by height, beside `slices`
     horizontal cuts spread over the altitude range (two per altitude third for the default 6)."""
-    import matplotlib
+    import matplotlib  # heavy to import; loaded only when used
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import cm, colors
+    import matplotlib.pyplot as plt  # heavy to import; loaded only when used
+    from matplotlib import cm, colors  # heavy to import; loaded only when used
 
     occ = voxel_map.occupancy.numpy()
     nx, ny, nz = occ.shape
@@ -177,15 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        args.func(args)
-    except PursuitError as err:  # MapFormatError, UnknownMapError, ...: one line
-        print(f"pursuit-map: error: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
-        print(f"pursuit-map: error: {os_error_line(err)}", file=sys.stderr)
-        return 2
-    return 0
+    # MapFormatError, UnknownMapError, an unwritable file, ...: one line
+    return run_command("pursuit-map: error", lambda: args.func(args) and None)
 
 
 if __name__ == "__main__":
