@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import math
+from typing import NamedTuple
 
 import torch
 
 from pursuit.env import dynamics as dyn
 from pursuit.env import frontier
 from pursuit.env.config import GATE_TIMEOUT_STEPS, EnvConfig, EnvConfigError, step_bound
+from pursuit.env.gate_rule import gate_open
 from pursuit.env.layout import STATE_DIM
 from pursuit.env.observation import ObsScales, build_observation, build_state, tracking_mode
 from pursuit.env.phase_timer import PhaseTimer
@@ -34,6 +36,32 @@ NEVER_SEEN = 1 << 30  # since_seen of a pursuer that has no sighting yet
 SPAWN_TRIES = 32  # evader spawn candidates drawn per sub-env (batched rejection sampling)
 _NULL = contextlib.nullcontext()
 SUB_ENV_PARAMS = ("evader_speed", "yaw_rate_max")  # game parameters a sub-env may hold its own value of
+
+
+class Moved(NamedTuple):
+    """What `Game._move` computes: the pursuers' and the evader's new kinematic state."""
+
+    pos: torch.Tensor
+    yaw: torch.Tensor
+    vel: torch.Tensor
+    acc: torch.Tensor
+    yaw_rate: torch.Tensor
+    evader_pos: torch.Tensor
+    evader_vel: torch.Tensor
+    heading: torch.Tensor
+
+
+class Sensed(NamedTuple):
+    """What `Game._sense` computes: LiDAR (with the teammates' bodies), sightings, the collision
+    events, distances, capture and who is still flying."""
+
+    lidar: torch.Tensor
+    visible: torch.Tensor
+    events: dict
+    dist: torch.Tensor
+    capture: torch.Tensor
+    crash: torch.Tensor
+    alive: torch.Tensor
 
 
 class Game:
@@ -201,8 +229,9 @@ class Game:
         fewer than `gate_timeout_steps` steps, the rule of `VisibilityGate`); None when no gate."""
         if not self.training_gate or self.gate_tau is None:
             return None
-        # A chase start's pursuers saw the evader in the rollout it was taken from: its gate is open.
-        return (state.explored_ratio <= self.gate_tau) & (state.step < self.gate_timeout_steps) & ~state.chase
+        opened = gate_open(state.explored_ratio, state.step, self.gate_tau, self.gate_timeout_steps,
+                           state.chase)
+        return ~opened
 
     def goal(self, state: GameState) -> torch.Tensor:
         """World goal [E, N, 3]: own last sighting while tracking, else the frontier goal (SPEC §5).
@@ -298,143 +327,153 @@ class Game:
         return explored, ratio, gain
 
     def step(self, s: GameState, action: torch.Tensor, gen: torch.Generator):
-        """Advance every sub-env one step. Returns (new state, lidar, guidance, events dict)."""
-        cfg, t = self.cfg, self.tables
-        alive0 = s.alive
+        """Advance every sub-env one step. Returns (new state, lidar, guidance, events dict).
+
+        Four phases, each a method: move (the pursuers' kinematics, the evader's behaviour),
+        sense (LiDAR, sightings, collisions and capture), remember (each pursuer's memory of its
+        sightings, the team's explored mask, the frontier goals: the new state), reward and done."""
         # A NaN action component is read as 0 (no command on that axis) and flagged, so a diverged
         # policy cannot poison a sub-env's state; elementwise, no host sync. ±inf is clipped below.
         nan_action = action.isnan().any(-1)
         action = action.nan_to_num(nan=0.0, posinf=1.0, neginf=-1.0)
+        moved = self._move(s, action, gen)
+        sensed = self._sense(s, moved)
+        new, explore_gain = self._remember(s, moved, sensed)
+        with self._phase("guidance"):
+            guidance = self.guidance(new)
+        with self._phase("reward"):
+            done = self._reward_and_done(s, new, moved, sensed, explore_gain)
+        alive0, dist, capture = s.alive, sensed.dist, sensed.capture
+        events = {
+            "capture": capture,
+            "in_capture_radius": (dist <= self.capture_radius) & alive0,
+            "crash": sensed.crash,
+            "obstacle_hit": sensed.events["obstacle_hit"],
+            "team_hit": sensed.events["team_hit"],
+            "shield": sensed.events["shield"],
+            "visible": sensed.visible,
+            "alive": sensed.alive,
+            "nan_action": nan_action,
+            "distance": dist,
+            "rewards": done["rewards"],
+            "team_reward": done["team_reward"],
+            "terminated": done["terminated"],
+            "truncated": done["truncated"],
+            "success": capture,
+            "clean_success": capture & ~new.crashed_ever,
+            "collision": done["crash_end"] & ~capture,
+            "timeout": done["truncated"],
+        }
+        return new, sensed.lidar, guidance, events
+
+    def _move(self, s: GameState, action: torch.Tensor, gen: torch.Generator) -> Moved:
+        """The pursuers' kinematics under ``action`` and the evader's move by its behaviour."""
+        cfg = self.cfg
         with self._phase("dynamics"):
             pos, yaw, vel, yaw_rate = dyn.pursuer_kinematics(
-                s.pos, s.yaw, action, alive0, self.max_speed, self.yaw_rate_max, cfg.dt
+                s.pos, s.yaw, action, s.alive, self.max_speed, self.yaw_rate_max, cfg.dt
             )
             acc = (vel - s.vel) / cfg.dt
-        ev_vel_wanted, heading = self._evader_velocity(s, gen)
-        with self._phase("dynamics"):
-            ev_pos, ev_vel = dyn.move_evader(t, s.evader_pos, ev_vel_wanted, cfg.dt)
+            ev_vel_wanted, heading = self._evader_velocity(s, gen)
+            ev_pos, ev_vel = dyn.move_evader(self.tables, s.evader_pos, ev_vel_wanted, cfg.dt)
             # A walled-in evader draws a fresh wander heading instead of pushing into the wall.
             stuck = ev_vel.norm(dim=-1, keepdim=True) < 0.5 * self.evader_speed
             fresh = dyn.unit(torch.randn(heading.shape, generator=gen, device=self.device))
             heading = torch.where(stuck, fresh, heading)
+        return Moved(pos, yaw, vel, acc, yaw_rate, ev_pos, ev_vel, heading)
+
+    def _sense(self, s: GameState, m: Moved) -> Sensed:
+        """LiDAR and sightings at the new positions, then collisions and capture (the shield reads
+        the obstacles alone: it is SPEC §6's obstacle clearance); the observation's LiDAR also
+        returns the teammates still flying after the step."""
+        cfg, alive0 = self.cfg, s.alive
         with self._phase("sensing"):
-            lidar = self.sensing.lidar(pos, yaw)
-            visible = self.sensing.line_of_sight(pos, ev_pos.unsqueeze(-2).expand_as(pos)) & alive0
+            lidar = self.sensing.lidar(m.pos, m.yaw)
+            visible = self.sensing.line_of_sight(m.pos, m.evader_pos.unsqueeze(-2).expand_as(m.pos)) & alive0
         with self._phase("dynamics"):
             ev = dyn.pursuer_events(
-                t,
-                pos,
-                vel,
-                alive0,
-                lidar.amin(-1) * cfg.lidar_range,
-                team_crash_distance=cfg.team_crash_distance,
-                shield_distance=cfg.shield_distance,
-                collision=cfg.collision,
-                was_in_shield=s.in_shield if cfg.shield_event == "entry" else None,
+                self.tables, m.pos, m.vel, alive0, lidar.amin(-1) * cfg.lidar_range,
+                team_crash_distance=cfg.team_crash_distance, shield_distance=cfg.shield_distance,
+                collision=cfg.collision, was_in_shield=s.in_shield if cfg.shield_event == "entry" else None,
             )
-            dist, capture = dyn.capture_flags(pos, ev_pos, alive0, self.capture_radius)
+            dist, capture = dyn.capture_flags(m.pos, m.evader_pos, alive0, self.capture_radius)
             crash = ev["crash"]
             alive = alive0 & ~crash
         with self._phase("sensing"):
-            # The shield above reads the obstacles alone (it is the obstacle clearance of SPEC §6);
-            # the observation's LiDAR also returns the teammates still flying after this step.
-            lidar = self._with_bodies(lidar, pos, yaw, alive)
+            lidar = self._with_bodies(lidar, m.pos, m.yaw, alive)
+        return Sensed(lidar, visible, ev, dist, capture, crash, alive)
+
+    def _remember(self, s: GameState, m: Moved, z: Sensed) -> tuple[GameState, torch.Tensor | None]:
+        """The new state: each pursuer's own memory of its sightings (zero communication), the
+        team's explored mask and ratio, the frontier goals that are due. Also the coverage gain of
+        ``reward.lambda_explore`` (None when it is 0)."""
+        cfg, t = self.cfg, self.tables
         with self._phase("dynamics"):
-            vis3 = visible.unsqueeze(-1)
-            since = torch.where(visible, 0, (s.since_seen + 1).clamp(max=NEVER_SEEN))
+            vis3 = z.visible.unsqueeze(-1)
+            since = torch.where(z.visible, 0, (s.since_seen + 1).clamp(max=NEVER_SEEN))
         with self._phase("guidance"):
             step = s.step + 1
-            explored, ratio, explore_gain = self._explore(s, pos, alive0, step)
+            explored, ratio, explore_gain = self._explore(s, m.pos, s.alive, step)
             goal_cell = s.goal_cell
-            due = frontier.goals_due(
-                t, pos, alive, goal_cell, step, period=cfg.frontier_period, reach=cfg.frontier_reach_distance
-            )
+            due = frontier.goals_due(t, m.pos, z.alive, goal_cell, step, period=cfg.frontier_period,
+                                     reach=cfg.frontier_reach_distance)
             idx = due.nonzero().squeeze(-1)
             if idx.numel():
-                goal_cell = goal_cell.index_copy(
-                    0,
-                    idx,
-                    frontier.assign_goals(t, pos[idx], alive[idx], explored[idx], min_angle=self._min_angle),
-                )
+                assigned = frontier.assign_goals(t, m.pos[idx], z.alive[idx], explored[idx],
+                                                 min_angle=self._min_angle)
+                goal_cell = goal_cell.index_copy(0, idx, assigned)
             new = GameState(
-                pos=pos,
-                yaw=yaw,
-                vel=vel,
-                acc=acc,
-                yaw_rate=yaw_rate,
-                alive=alive,
-                evader_pos=ev_pos,
-                evader_vel=ev_vel,
-                evader_heading=heading,
-                visible=visible,
-                seen_pos=torch.where(vis3, ev_pos.unsqueeze(-2), s.seen_pos),
-                seen_vel=torch.where(vis3, ev_vel.unsqueeze(-2), s.seen_vel),
+                pos=m.pos,
+                yaw=m.yaw,
+                vel=m.vel,
+                acc=m.acc,
+                yaw_rate=m.yaw_rate,
+                alive=z.alive,
+                evader_pos=m.evader_pos,
+                evader_vel=m.evader_vel,
+                evader_heading=m.heading,
+                visible=z.visible,
+                seen_pos=torch.where(vis3, m.evader_pos.unsqueeze(-2), s.seen_pos),
+                seen_vel=torch.where(vis3, m.evader_vel.unsqueeze(-2), s.seen_vel),
                 since_seen=since.to(torch.int32),
-                ever_seen=s.ever_seen | visible,
+                ever_seen=s.ever_seen | z.visible,
                 goal_cell=goal_cell,
-                dist=dist,
+                dist=z.dist,
                 explored=explored,
                 explored_ratio=ratio,
                 step=step,
-                in_shield=ev["in_shield"],
-                crashed_ever=s.crashed_ever | crash.any(-1),
+                in_shield=z.events["in_shield"],
+                crashed_ever=s.crashed_ever | z.crash.any(-1),
                 episode_return=s.episode_return,
                 chase=s.chase,
                 step_limit=s.step_limit,
                 batch_size=s.batch_size,
             )
-            guidance = self.guidance(new)
-        with self._phase("reward"):
-            rel = pos - ev_pos.unsqueeze(-2)
-            around = alive0 & (dist <= CONTRIB_RANGE)
-            gap = largest_angular_gap(torch.atan2(rel[..., 1], rel[..., 0]), around)
-            quality = capture_quality(gap, alive0.sum(-1))
-            rew = pursuit_reward(
-                s.dist,
-                dist,
-                alive0,
-                capture,
-                quality,
-                ev["obstacle_hit"],
-                ev["team_hit"],
-                ev["shield"],
-                ev["impact"],
-                explore_gain,
-                dt=cfg.dt,
-                capture_radius=self.capture_radius,
-                weights=cfg.reward,
-                credit=cfg.credit,
-            )
-            any_crash = crash.any(-1)
-            crash_end = (any_crash & cfg.crash_terminates) | ~alive.any(-1)
-            terminated = capture | crash_end
-            if cfg.reward.lambda_shape:
-                shaped = potential_shaping(self.potential(s), self.potential(new), terminated, alive0,
-                                           self.shaping_gamma)
-                rew["r_shape"] = shaped
-                rew["reward"] = rew["reward"] + shaped
-            n_alive0 = alive0.sum(-1).clamp(min=1)
-            team_reward = rew["reward"].sum(-1) / n_alive0
-            new.episode_return = s.episode_return + team_reward
-            truncated = (step >= s.step_limit.clamp(max=cfg.max_steps)) & ~terminated
-        events = {
-            "capture": capture,
-            "in_capture_radius": (dist <= self.capture_radius) & alive0,
-            "crash": crash,
-            "obstacle_hit": ev["obstacle_hit"],
-            "team_hit": ev["team_hit"],
-            "shield": ev["shield"],
-            "visible": visible,
-            "alive": alive,
-            "nan_action": nan_action,
-            "distance": dist,
-            "rewards": rew,
-            "team_reward": team_reward,
-            "terminated": terminated,
-            "truncated": truncated,
-            "success": capture,
-            "clean_success": capture & ~new.crashed_ever,
-            "collision": crash_end & ~capture,
-            "timeout": truncated,
-        }
-        return new, lidar, guidance, events
+        return new, explore_gain
+
+    def _reward_and_done(self, s: GameState, new: GameState, m: Moved, z: Sensed, explore_gain) -> dict:
+        """SPEC §6's per-agent reward (plus the optional geodesic shaping), the team's reward, the
+        episode return (written into ``new``), termination and truncation."""
+        cfg, alive0 = self.cfg, s.alive
+        rel = m.pos - m.evader_pos.unsqueeze(-2)
+        around = alive0 & (z.dist <= CONTRIB_RANGE)
+        gap = largest_angular_gap(torch.atan2(rel[..., 1], rel[..., 0]), around)
+        quality = capture_quality(gap, alive0.sum(-1))
+        ev = z.events
+        rew = pursuit_reward(
+            s.dist, z.dist, alive0, z.capture, quality, ev["obstacle_hit"], ev["team_hit"], ev["shield"],
+            ev["impact"], explore_gain, dt=cfg.dt, capture_radius=self.capture_radius, weights=cfg.reward,
+            credit=cfg.credit,
+        )
+        crash_end = (z.crash.any(-1) & cfg.crash_terminates) | ~z.alive.any(-1)
+        terminated = z.capture | crash_end
+        if cfg.reward.lambda_shape:
+            shaped = potential_shaping(self.potential(s), self.potential(new), terminated, alive0,
+                                       self.shaping_gamma)
+            rew["r_shape"] = shaped
+            rew["reward"] = rew["reward"] + shaped
+        team_reward = rew["reward"].sum(-1) / alive0.sum(-1).clamp(min=1)
+        new.episode_return = s.episode_return + team_reward
+        truncated = (new.step >= s.step_limit.clamp(max=cfg.max_steps)) & ~terminated
+        return {"rewards": rew, "team_reward": team_reward, "terminated": terminated,
+                "truncated": truncated, "crash_end": crash_end}

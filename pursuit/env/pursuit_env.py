@@ -79,7 +79,7 @@ class PursuitEnv(EnvBase):
         cfg = resolve_env_config(config)
         _warn_threads(device)
         if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+            raise EnvConfigError(f"num_envs must be >= 1, got {num_envs}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.config = cfg
         self.num_envs = num_envs
@@ -89,7 +89,6 @@ class PursuitEnv(EnvBase):
 
             voxel_map = load_map(cfg.map)
         self.voxel_map = voxel_map
-        from pursuit.env.config import EnvConfigError
         from pursuit.env.tables import spawn_room_problem
 
         problem = spawn_room_problem(voxel_map)
@@ -122,7 +121,7 @@ class PursuitEnv(EnvBase):
         if observed_blocks is not None:
             unknown = [b for b in observed_blocks if b not in BLOCKS]
             if unknown:
-                raise ValueError(f"observed_blocks: unknown block(s) {unknown}; known: {list(BLOCKS)}")
+                raise EnvConfigError(f"observed_blocks: unknown block(s) {unknown}; known: {list(BLOCKS)}")
             # The critic state holds every pursuer's whole observation, so a read state skips nothing.
             if not critic_state:
                 self.game.unobserved = frozenset(b for b in SKIPPABLE if b not in set(observed_blocks))
@@ -149,7 +148,7 @@ class PursuitEnv(EnvBase):
 
     def set_stage(self, stage: int) -> None:
         """Switch the curriculum stage in place: evader speed, capture radius and gate tau."""
-        from pursuit.env.config import STAGES, EnvConfigError
+        from pursuit.env.config import STAGES
 
         if stage not in STAGES:
             raise EnvConfigError(f"stage must be one of {sorted(STAGES)}, got {stage}")

@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDictBase
 
 from pursuit.env.config import GATE_TIMEOUT_STEPS
+from pursuit.env.gate_rule import gate_open
 from pursuit.env.layout import GATED_BLOCKS, indices
 from pursuit.transforms._channels import (
     CHASE_KEY,
@@ -139,13 +140,9 @@ class VisibilityGate(ChannelTransform):
                 )
             explored = torch.zeros(steps.shape, device=observation.device)
         explored = explored.reshape(*steps.shape, -1)[..., 0]
-        opened = explored > self.tau
-        chase = tensordict.get(CHASE_KEY, None)
-        if chase is not None:  # a chase start's pursuers have seen the evader (PursuitEnv.set_chase_starts)
-            opened = opened | chase.reshape(*steps.shape, -1)[..., 0]
-        if self.timeout_steps is not None:
-            opened = opened | (steps >= self.timeout_steps)
-        self.closed = ~opened
+        chase = tensordict.get(CHASE_KEY, None)  # a chase start (PursuitEnv.set_chase_starts)
+        chase = None if chase is None else chase.reshape(*steps.shape, -1)[..., 0]
+        self.closed = ~gate_open(explored, steps, self.tau, self.timeout_steps, chase)
         channels = self.input_channels(observation.shape[-1])
         target_runs = self._target_runs(channels)
         closed = per_env(self.closed, observation)
