@@ -140,8 +140,12 @@ def test_mismatched_checkpoint_is_one_line(monkeypatch, capsys, sweep, tmp_path)
 @pytest.mark.parametrize("extra", [(), ("model=gru", "model.gru_hidden=16", "train.minibatch_size=32",
                                         "train.curriculum.start_stage=3", "train.curriculum.final_stage=5"),
                                    ("model.guidance_prior=true", "train.lr_schedule=adaptive",
-                                    "algorithm.target_kl=0.05")],
-                         ids=["mlp", "gru-gated", "residual-adaptive"])
+                                    "algorithm.target_kl=0.05"),
+                                   ("model.guidance_prior=true", "model.prior=intercept",
+                                    "train.chase_starts.fraction=0.5", "train.chase_starts.pool_size=8",
+                                    "train.chase_starts.max_steps=40", "env.reward.lambda_shape=0.1",
+                                    "train.evader_geodesic_fraction=0.5")],
+                         ids=["mlp", "gru-gated", "residual-adaptive", "learning-signal"])
 def test_resumed_run_equals_unbroken_run(tmp_path, extra):
     """Killed after a checkpoint and resumed from it, a run ends bit for bit where the unbroken one
     does, although neither resets its episodes at the checkpoint (the running ones continue)."""

@@ -18,6 +18,9 @@ generator seeded by the run's seed and the stage, so a resumed run rebuilds the 
 
 from __future__ import annotations
 
+import sys
+import time
+
 import torch
 
 from pursuit.baselines.priors import make_prior
@@ -83,20 +86,24 @@ def snapshot_pool(env, prior_command, size: int, max_steps: int, seed: int,
     return pool
 
 
+@torch.no_grad()
 def build_pool(cfg, stage: int, device, counts: dict | None = None) -> GameState:
     """The chase-start pool of ``cfg.train.chase_starts`` at ``stage``: the actor's prior on an
     ungated copy of the training env (``make_env(..., training=False)``: the same map,
     observation and evader, its geodesic share included)."""
     chase = cfg.train.chase_starts
-    env = make_env(cfg, POOL_ENVS, device, training=False)
-    env.base_env.set_evader_mix(cfg.train.evader_geodesic_fraction)
-    set_stage(env, stage)
-    prior = make_prior(cfg.env, cfg.model, observation_blocks(cfg)).to(device)
-    try:
-        return snapshot_pool(env, prior.command, int(chase.pool_size), int(cfg.env.max_steps),
-                             seed=int(cfg.seed) * SEED_STRIDE + stage, counts=counts)
-    finally:
-        env.close()
+    # The global generators are left as they were (building an env draws its seed from torch's):
+    # a run builds its pool after a resume restored them, so the pool must not move them.
+    with torch.random.fork_rng(devices=[torch.device(device)] if torch.device(device).type == "cuda" else []):
+        env = make_env(cfg, POOL_ENVS, device, training=False)
+        env.base_env.set_evader_mix(cfg.train.evader_geodesic_fraction)
+        set_stage(env, stage)
+        prior = make_prior(cfg.env, cfg.model, observation_blocks(cfg)).to(device)
+        try:
+            return snapshot_pool(env, prior.command, int(chase.pool_size), int(cfg.env.max_steps),
+                                 seed=int(cfg.seed) * SEED_STRIDE + stage, counts=counts)
+        finally:
+            env.close()
 
 
 def set_chase_starts(env, cfg, stage: int, device) -> None:
@@ -104,5 +111,11 @@ def set_chase_starts(env, cfg, stage: int, device) -> None:
     when ``train.chase_starts.fraction`` is 0."""
     fraction = float(cfg.train.chase_starts.fraction)
     if fraction > 0:
-        env.base_env.set_chase_starts(build_pool(cfg, stage, device), fraction,
-                                      cfg.train.chase_starts.get("max_steps"))
+        # A minute or more at Stage 5: said, so that a run without a terminal is not silent.
+        print(f"pursuit-train: chase starts: taking {cfg.train.chase_starts.pool_size} snapshots of the "
+              f"prior at stage {stage}", file=sys.stderr)
+        start = time.perf_counter()
+        pool = build_pool(cfg, stage, device)
+        print(f"pursuit-train: chase starts: pool ready in {time.perf_counter() - start:.0f} s "
+              f"(median snapshot step {int(pool.step.float().median())})", file=sys.stderr)
+        env.base_env.set_chase_starts(pool, fraction, cfg.train.chase_starts.get("max_steps"))
