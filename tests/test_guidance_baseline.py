@@ -81,15 +81,16 @@ def test_a_profile_without_guidance_is_refused():
         make_guidance_policy(ENV, ["lidar", "self_v", "self_a"])
 
 
-def test_it_evaluates_as_a_scripted_baseline(tmp_path):
-    cfg = compose_eval("suite=main", "baseline=guidance")
-    source = scripted_source("guidance")
-    assert (source.method, source.profile) == ("guidance", "lite")
+@pytest.mark.parametrize("name", ["guidance", "intercept"])  # INTERCEPT: baselines/intercept.py
+def test_it_evaluates_as_a_scripted_baseline(tmp_path, name):
+    cfg = compose_eval("suite=main", f"baseline={name}")
+    source = scripted_source(name)
+    assert (source.method, source.profile) == (name, "lite")
     evaluate_suite(source, cfg.suite, tmp_path, episodes=8, seeds=[0],
                    env_overrides={"map": "tiny", "stage": 1, "max_steps": 160}, stats={"n_boot": 20})
     table = metrics.read_csv(tmp_path / "episodes.csv")
     assert len(table["outcome"]) == 8
-    assert (table["method"] == "guidance").all()
+    assert (table["method"] == name).all()
 
 
 def test_the_turning_guidance_of_before_is_one_override():

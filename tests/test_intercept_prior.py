@@ -7,7 +7,6 @@ from __future__ import annotations
 import pytest
 import torch
 from omegaconf import OmegaConf
-from test_evaluate import compose_eval  # tests/ is on sys.path (pytest's rootdir)
 from test_train_models import N_AGENTS, OBS_DIM, action_spec, model_cfg, obs_td
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -17,9 +16,6 @@ from pursuit.baselines.priors import make_prior
 from pursuit.env.config import EnvConfig
 from pursuit.env.layout import PROFILES, masked_slice
 from pursuit.env.observation import POS_SCALE, VEL_SCALE
-from pursuit.evaluation import metrics
-from pursuit.evaluation.evaluate import evaluate_suite
-from pursuit.evaluation.policies import scripted_source
 from pursuit.training.models import make_actor
 
 ENV = OmegaConf.structured(EnvConfig)
@@ -132,13 +128,3 @@ def test_it_is_the_greedy_action_of_an_untrained_residual_actor():
 def test_a_profile_without_the_target_blocks_is_refused():
     with pytest.raises(ValueError, match="intercepting prior"):
         make_prior(ENV, {"prior": "intercept"}, ["lidar", "guidance", "self_v"])
-
-
-def test_it_evaluates_as_a_scripted_baseline(tmp_path):
-    cfg = compose_eval("suite=main", "baseline=intercept")
-    source = scripted_source("intercept")
-    assert (source.method, source.profile) == ("intercept", "lite")
-    evaluate_suite(source, cfg.suite, tmp_path, episodes=8, seeds=[0],
-                   env_overrides={"map": "tiny", "stage": 1, "max_steps": 160}, stats={"n_boot": 20})
-    table = metrics.read_csv(tmp_path / "episodes.csv")
-    assert len(table["outcome"]) == 8 and (table["method"] == "intercept").all()

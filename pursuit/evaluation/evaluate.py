@@ -54,15 +54,21 @@ def make_eval_env(
     recurrent primer) plus the setting's perturbations."""
     cfg = config.copy()
     cfg.env = env_cfg
-    env = make_env(cfg, num_envs, device, training=False)
-    if setting.noise_sigma > 0:
-        env.append_transform(ObservationNoise(setting.noise_sigma))
-    if setting.action_delay > 0:
-        env.append_transform(ActionDelay(setting.action_delay))
+    return add_perturbations(make_env(cfg, num_envs, device, training=False), setting.noise_sigma,
+                             setting.action_delay)
+
+
+def add_perturbations(env: TransformedEnv, noise_sigma: float, action_delay: int) -> TransformedEnv:
+    """``env`` with a setting's observation noise and action delay appended (none at 0)."""
+    if noise_sigma > 0:
+        env.append_transform(ObservationNoise(noise_sigma))
+    if action_delay > 0:
+        env.append_transform(ActionDelay(action_delay))
     return env
 
 
-def _reseed(env: EnvBase, seed: int) -> None:
+def reseed(env: EnvBase, seed: int) -> None:
+    """Seed the env and restart every transform's own stream (the noise)."""
     env.set_seed(seed)
     if isinstance(env, TransformedEnv):
         for t in env.transform:
@@ -321,7 +327,7 @@ class SuiteRun:
 
     def play(self, env, policy, env_cfg, setting, seed):
         """One batch of episodes of `seed`: (outcome, seconds)."""
-        _reseed(env, self.seed_offset + seed)
+        reseed(env, self.seed_offset + seed)
         # Compaction rebuilds the env, so it needs one whose running episodes it can move.
         rebuild = None
         if self.compact and hasattr(getattr(env, "base_env", None), "episode_state"):

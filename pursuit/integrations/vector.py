@@ -21,9 +21,9 @@ from torchrl.envs import TransformedEnv
 
 from pursuit.env.keys import ACTION, AGENT_INFO, INFO, OBS, REWARD, STATE
 from pursuit.errors import PursuitError
+from pursuit.evaluation.evaluate import add_perturbations, reseed
 from pursuit.evaluation.policies import scripted_config
 from pursuit.training.builders import make_env, set_stage
-from pursuit.transforms import ActionDelay, ObservationNoise
 
 # The root info of a step that a caller reads as the episode's outcome (`PursuitEnv`'s ENV_FLAGS
 # and ENV_FLOATS); per-agent flags come with ``agent_info=True``.
@@ -85,19 +85,7 @@ def make_torchrl_env(options: GameOptions, num_envs: int) -> TransformedEnv:
     """The batched TorchRL env of ``options``: `builders.make_env` (the gate only with
     ``visibility_gate``), then noise and delay as `evaluate.make_eval_env` adds them."""
     env = make_env(run_config(options), num_envs, options.device, training=bool(options.visibility_gate))
-    if options.noise_sigma > 0:
-        env.append_transform(ObservationNoise(options.noise_sigma))
-    if options.action_delay > 0:
-        env.append_transform(ActionDelay(options.action_delay))
-    return env
-
-
-def reseed(env: TransformedEnv, seed: int) -> None:
-    """Seed the env and restart every transform's own stream (the noise), as `pursuit-eval` does."""
-    env.set_seed(int(seed))
-    for transform in env.transform:
-        if hasattr(transform, "reseed"):
-            transform.reseed(int(seed))
+    return add_perturbations(env, options.noise_sigma, options.action_delay)
 
 
 class PursuitVecEnv:
@@ -150,10 +138,9 @@ class PursuitVecEnv:
             raise IntegrationError(f"unknown reset option(s) {unknown}; only 'stage' is one (the map and "
                                    f"the observation profile are constructor arguments)")
         if options and "stage" in options:
-
             set_stage(self.env, int(options["stage"]))
         if seed is not None:
-            reseed(self.env, seed)
+            reseed(self.env, int(seed))
         with torch.no_grad():
             self._td = self.env.reset()
         return self._array(self._td.get(OBS)), self._infos(self._td)
