@@ -326,14 +326,14 @@ def test_compaction_continues_the_running_episodes_exactly(policy, tmp_path):
     """With nothing random after the reset (the geodesic evader, greedy actions), moving the running
     episodes to ever smaller envs must leave every episode's outcome as the full batch plays it:
     the game state, the action delay's ring, a GRU's hidden state and the outcome slots all move."""
-    from pursuit.evaluation.evaluate import _reseed
+    from pursuit.evaluation.evaluate import reseed
 
     source = _untrained_gru_source(tmp_path) if policy == "gru" else None
     factory, actor, built = _tiny_eval_env_factory(source, action_delay=2, evader_policy="geodesic")
     outcomes, recorded = [], []
     for rebuild in (None, factory):
         env = factory(40)
-        _reseed(env, 3)
+        reseed(env, 3)
         played, nearest = torch.zeros(40, dtype=torch.long), torch.zeros(40, dtype=torch.float64)
 
         def record(t, env, rows, running, ended, played=played, nearest=nearest):
