@@ -13,7 +13,7 @@ re-run: jobs whose outputs are complete are not launched again. Layout under ROO
     train/<baseline>/seed<s>/          one pursuit-train job (checkpoints/last.pt, logs, .hydra/)
     eval/<suite>/<baseline>/seed<s>/   pursuit-eval of that checkpoint on that suite
     eval/<suite>/<scripted>/           a scripted baseline on that suite: apf_pn, apf_pn_g, guidance,
-                                       intercept
+                                       intercept, apf_pn_g_lite
     report/                            pursuit-report over eval/
 """
 

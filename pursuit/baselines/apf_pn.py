@@ -27,20 +27,28 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from pursuit.env.keys import ACTION, OBS
-from pursuit.env.layout import BLOCKS, OBS_DIM
+from pursuit.env.layout import BLOCKS, OBS_DIM, PROFILES, masked_slice
 from pursuit.env.observation import POS_SCALE, VEL_SCALE
 from pursuit.world.voxel_map import NEIGHBOUR_OFFSETS
 
 _TEAMMATE_FIELDS = 8  # per teammate: dp (3), dv (3), distance (1), alive (1)
 
 
+_READS = ("lidar", "target_dp", "target_dv", "self_v", "guidance", "mode", "delay")
+
+
 class ApfPnController(nn.Module):
-    """Batched APF+PN on observations [..., 83] -> actions [..., 4] in [-1, 1]."""
+    """Batched APF+PN on observations [..., 83] -> actions [..., 4] in [-1, 1].
+
+    ``blocks`` (default: the full profile) names the observation's blocks, so that the same
+    controller reads a masked observation (the APF+PN+G prior of a residual actor, baselines.priors):
+    without the teammates block (the 50-D lite profile) there is no teammate repulsion."""
 
     def __init__(
         self,
         max_speed: tuple[float, float, float] = (8.0, 4.0, 3.0),
         *,
+        blocks: tuple[str, ...] = PROFILES["full"],
         lidar_range: float = 30.0,
         target_scale: float = POS_SCALE,  # metres per unit of the target Δp block
         velocity_scale: float = VEL_SCALE,  # m/s per unit of the target Δv block
@@ -54,6 +62,12 @@ class ApfPnController(nn.Module):
         fresh_sighting: float = 0.05,  # delay channel below this counts as "seen now"
     ):
         super().__init__()
+        self.obs_dim = sum(BLOCKS[b].size for b in blocks)
+        self.slices = {name: masked_slice(blocks, name) for name in (*_READS, "teammates")}
+        missing = [name for name in _READS if self.slices[name] is None]
+        if missing:
+            raise ValueError(f"APF+PN reads the {', '.join(_READS)} blocks; the observation {list(blocks)} "
+                             f"lacks {missing}")
         self.register_buffer("max_speed", torch.tensor(max_speed, dtype=torch.float32))
         rays = NEIGHBOUR_OFFSETS.to(torch.float32)
         self.register_buffer("ray_directions", rays / rays.norm(dim=-1, keepdim=True))
@@ -76,38 +90,40 @@ class ApfPnController(nn.Module):
         return gain * (1.0 / d - 1.0 / influence).clamp_min(0.0) / d.square()
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        if observation.shape[-1] != OBS_DIM:
-            raise ValueError(
-                f"APF+PN reads the full {OBS_DIM}-D observation, got {observation.shape[-1]}-D; "
-                "evaluate it without an observation mask (profile full)"
-            )
+        if observation.shape[-1] != self.obs_dim:
+            fix = "; evaluate it without an observation mask (profile full)" if self.obs_dim == OBS_DIM else ""
+            which = "the full " if self.obs_dim == OBS_DIM else "a "
+            raise ValueError(f"APF+PN reads {which}{self.obs_dim}-D observation, got {observation.shape[-1]}-D{fix}")
         obs = observation.to(self.max_speed.dtype)
-        lidar = obs[..., BLOCKS["lidar"].slice] * self.lidar_range
+        at = self.slices
+        lidar = obs[..., at["lidar"]] * self.lidar_range
         push = self._khatib(lidar, self.obstacle_influence, self.obstacle_gain)
         f_obstacle = -(push @ self.ray_directions)  # [..., 26] @ [26, 3]
 
-        mates = obs[..., BLOCKS["teammates"].slice].unflatten(-1, (-1, _TEAMMATE_FIELDS))
-        mate_dp = mates[..., 0:3] * self.teammate_scale
-        mate_dist = mate_dp.norm(dim=-1)
-        alive = mates[..., 7] > 0.5
-        mate_push = self._khatib(mate_dist, self.teammate_influence, self.teammate_gain) * alive
-        mate_dir = mate_dp / mate_dist.clamp_min(1e-6).unsqueeze(-1)
-        f_team = -(mate_push.unsqueeze(-2) @ mate_dir).squeeze(-2)
+        f_team = 0.0
+        if at["teammates"] is not None:
+            mates = obs[..., at["teammates"]].unflatten(-1, (-1, _TEAMMATE_FIELDS))
+            mate_dp = mates[..., 0:3] * self.teammate_scale
+            mate_dist = mate_dp.norm(dim=-1)
+            alive = mates[..., 7] > 0.5
+            mate_push = self._khatib(mate_dist, self.teammate_influence, self.teammate_gain) * alive
+            mate_dir = mate_dp / mate_dist.clamp_min(1e-6).unsqueeze(-1)
+            f_team = -(mate_push.unsqueeze(-2) @ mate_dir).squeeze(-2)
 
         speed = self.max_speed[0]
-        r = obs[..., BLOCKS["target_dp"].slice] * self.target_scale
+        r = obs[..., at["target_dp"]] * self.target_scale
         r_hat = r / r.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-        v_rel = obs[..., BLOCKS["target_dv"].slice] * self.velocity_scale
-        v_own = obs[..., BLOCKS["self_v"].slice] * self.max_speed
+        v_rel = obs[..., at["target_dv"]] * self.velocity_scale
+        v_own = obs[..., at["self_v"]] * self.max_speed
 
         def lateral(v: torch.Tensor) -> torch.Tensor:
             return v - (v * r_hat).sum(-1, keepdim=True) * r_hat
 
         v_pn = speed * r_hat + lateral(v_own) + self.pn_gain * lateral(v_rel)
-        guidance = obs[..., BLOCKS["guidance"].slice]
+        guidance = obs[..., at["guidance"]]
         v_guide = speed * guidance / guidance.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-        seen = (obs[..., BLOCKS["mode"].slice] > 0.5) & (
-            obs[..., BLOCKS["delay"].slice] < self.fresh_sighting
+        seen = (obs[..., at["mode"]] > 0.5) & (
+            obs[..., at["delay"]] < self.fresh_sighting
         )
         v_attract = torch.where(seen, v_pn, v_guide)
 

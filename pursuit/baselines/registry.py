@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import torch
 
 from pursuit.baselines.apf_pn import make_apf_pn_policy
+from pursuit.baselines.apf_pn_prior import PROFILE as APF_PN_PRIOR_PROFILE
+from pursuit.baselines.apf_pn_prior import make_apf_pn_prior_policy
 from pursuit.baselines.guidance import PROFILE as GUIDANCE_PROFILE
 from pursuit.baselines.guidance import make_guidance_policy
 from pursuit.baselines.intercept import PROFILE as INTERCEPT_PROFILE
@@ -82,6 +84,10 @@ def _intercept(env, env_cfg, cfg):
     return make_intercept_policy(env_cfg, PROFILES[INTERCEPT_PROFILE], cfg.model)
 
 
+def _apf_pn_g_lite(env, env_cfg, cfg):
+    return make_apf_pn_prior_policy(env_cfg, PROFILES[APF_PN_PRIOR_PROFILE], cfg.model)
+
+
 def _random(env, env_cfg, cfg):
     return RandomPolicy(env.full_action_spec[ACTION].shape, device=env.device)
 
@@ -112,6 +118,9 @@ SCRIPTED: dict[str, ScriptedBaseline] = {
         ScriptedBaseline("guidance", "GUIDANCE", "lite", _guidance),  # baselines.guidance.PROFILE
         # GUIDANCE with PN lead on a tracked target (baselines.intercept), the intercepting prior.
         ScriptedBaseline("intercept", "INTERCEPT", "lite", _intercept),
+        # APF+PN+G on the 50-D profile with the prior's braking (baselines.apf_pn_prior), the
+        # prior of model.prior=apf_pn_g for OURS-LITE.
+        ScriptedBaseline("apf_pn_g_lite", "APF+PN+G LITE", "lite", _apf_pn_g_lite),
         ScriptedBaseline("random", "RANDOM", "full", _random, paper_grid=False, config_file=False),
     )
 }

@@ -86,8 +86,9 @@ class ModelConfig:
     # Residual actor: add the guidance-following command (models.GuidancePrior) to the loc.
     guidance_prior: bool = False
     # Which prior (baselines/priors.py): "guidance" (GUIDANCE's command) or "intercept" (the same
-    # with proportional-navigation lead on a tracked target, baselines/intercept.py; a project
-    # choice since 2026-12-24). prior_pn_gain: its N, APF+PN's rule (0 < N < 2; 1).
+    # with proportional-navigation lead on a tracked target, baselines/intercept.py) or "apf_pn_g"
+    # (APF+PN+G's potential-field controller on the actor's observation, baselines/apf_pn_prior.py);
+    # project choices since 2026-12-24. prior_pn_gain: their N, APF+PN's rule (0 < N < 2; 1).
     prior: str = "guidance"
     prior_pn_gain: float = 1.0
     # Action units of yaw rate per radian between heading and guidance. 0 (since 2026-12-22): the
