@@ -7,8 +7,9 @@ the chase-start pool at the run's start stage as training does (pursuit/training
 and prints the time it took, the snapshots' episode steps (how far into an episode the prior's
 team first sees the evader), their explored ratios and the distance from the nearest pursuer to
 the evader. Then it flies the prior greedily from every snapshot (ungated, as evaluation flies it)
-until each chase ends and prints how they ended and the chase lengths of its captures: the rule's
-input for ``train.chase_starts.max_steps`` (docs/training.md).
+until each chase ends and prints how they ended and the chase lengths of its captures, and the
+values the chase-length rules give ``algorithm.gamma`` and ``train.chase_starts.max_steps``
+(docs/training.md).
 """
 
 from __future__ import annotations
@@ -88,6 +89,10 @@ def main() -> None:
     if steps.numel():
         lo, mid, hi = torch.quantile(steps, q).tolist()
         print(f"  steps from snapshot to capture: p10 {lo:.0f}  median {mid:.0f}  p90 {hi:.0f}")
+        # The horizon rules of docs/training.md: gamma looks one median chase ahead
+        # (1 / (1 - gamma) = median), and a chase-start episode runs about two of them.
+        print(f"  by the chase-length rules: algorithm.gamma={1 - 1 / mid:.4f} "
+              f"train.chase_starts.max_steps={2 * round(mid)}")
 
 
 if __name__ == "__main__":

@@ -158,3 +158,17 @@ def test_a_chase_limit_cuts_chase_starts_alone():
         td = td.get("next")
     # Every chase start has ended by its third step (captured, crashed or cut); plain ones rarely.
     assert bool((ended_at[chase] >= 0).all())
+
+
+def test_a_mix_over_the_geodesic_evader_is_refused():
+    """train.evader_geodesic_fraction mixes the geodesic evader into env.evader_policy's: over the
+    geodesic one it would change nothing, so it is one line, not a silent no-op; over the
+    repulsive one it validates."""
+    import pytest
+
+    from pursuit.config import checks
+    from pursuit.config.checks import ConfigError
+
+    with pytest.raises(ConfigError, match="env.evader_policy=repulsive"):
+        checks.validate(make_cfg("env.evader_policy=geodesic", "train.evader_geodesic_fraction=0.5"))
+    checks.validate(make_cfg("env.evader_policy=repulsive", "train.evader_geodesic_fraction=0.5"))

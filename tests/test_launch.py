@@ -37,7 +37,7 @@ LAUNCHER_CLASS = {"submitit_local": "LocalLauncher", "joblib": "JoblibLauncher"}
 
 def paper_name(method: str) -> str:
     return {"ours_lite": "OURS-LITE", "ctde_mappo": "CTDE MAPPO", "apf_pn": "APF+PN", "apf_pn_g": "APF+PN+G",
-            "guidance": "GUIDANCE", "intercept": "INTERCEPT"}[method]
+            "guidance": "GUIDANCE", "intercept": "INTERCEPT", "apf_pn_g_lite": "APF+PN+G LITE"}[method]
 
 
 def run_paper(*argv) -> int:
@@ -178,7 +178,7 @@ def test_only_missing_and_unfinished_jobs_are_launched(grids, tmp_path, capsys):
     assert "skipped ours_lite/seed1: training not finished (iteration 1)" in out
     sweeps = [line for line in out.splitlines() if line.startswith("would run:")]
     assert "checkpoint=ctde_mappo/seed0,ours_lite/seed0 suite=main" in sweeps[0]
-    assert "baseline=apf_pn,apf_pn_g,guidance,intercept suite=main" in sweeps[1]  # one sweep
+    assert "baseline=apf_pn,apf_pn_g,guidance,intercept,apf_pn_g_lite suite=main" in sweeps[1]  # one sweep
 
 
 @given(st.sets(st.tuples(st.integers(0, 4), st.integers(0, 5)), max_size=30))

@@ -241,6 +241,12 @@ def _check_curriculum(cfg) -> None:
     if mix is not None and not 0.0 <= mix <= 1.0:
         raise ConfigError(f"train.evader_geodesic_fraction={mix} must be a share in [0, 1] or null "
                           "(null: every training evader is env.evader_policy)")
+    if mix is not None and cfg.env.evader_policy == "geodesic":
+        # The mix puts the geodesic evader into a share of the sub-envs and keeps env.evader_policy's
+        # in the rest: with the geodesic one there, every evader would be geodesic, silently.
+        raise ConfigError(f"train.evader_geodesic_fraction={mix} mixes the geodesic evader into "
+                          "env.evader_policy's, which is geodesic already; set env.evader_policy=repulsive "
+                          "for a mix, or drop the fraction")
     _choice(cfg, "logger.backend", choices.LOGGERS)
     _choice(cfg, "logger.mode", {"offline", "online", "disabled"})
     _positive(cfg, "logger.log_every")
