@@ -282,6 +282,30 @@ def test_paper_cpu_preset_composes_for_every_learned_baseline_with_one_reward():
     assert all(c.env.collision == "shield" for c in cfgs.values())
 
 
+def flat(tree, prefix=""):
+    """{dotted key: leaf} of a nested container."""
+    if not isinstance(tree, dict):
+        return {prefix[:-1]: tree}
+    return {k: v for key, sub in tree.items() for k, v in flat(sub, f"{prefix}{key}.").items()}
+
+
+def test_chase_cpu_is_the_record_preset_plus_its_documented_choices():
+    """+experiment=chase_cpu (the learning-signal preset, docs/spec.md §11) differs from the preset
+    of record in exactly the keys its yaml documents, the same for every learned baseline and for
+    OURS-LITE and FULL OBS alike."""
+    from omegaconf import OmegaConf
+
+    expected = {"train.total_frames": 2_500_000, "train.curriculum.start_stage": 5,
+                "train.chase_starts.fraction": 0.5, "env.evader_policy": "geodesic",
+                "env.reward.lambda_shape": 0.1, "model.prior": "apf_pn_g"}
+    for name in ("ours_lite", "full_obs", "ctde_mappo"):
+        record = flat(OmegaConf.to_container(make("+experiment=paper_cpu", f"baseline={name}")))
+        chase = make("+experiment=chase_cpu", f"baseline={name}")
+        checks.validate(chase)
+        changed = {k: v for k, v in flat(OmegaConf.to_container(chase)).items() if record.get(k) != v}
+        assert changed == expected, name
+
+
 
 
 def test_one_registry_of_scripted_baselines_drives_the_config_the_evaluation_and_the_report():

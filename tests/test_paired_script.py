@@ -42,3 +42,21 @@ def test_a_folder_without_episodes_is_one_line(tmp_path):
 def test_a_setting_neither_side_has_is_one_line():
     out = run(ARCHIVE / "apf_pn_main", ARCHIVE / "guidance_main", "--setting", "speed=7")
     assert out.returncode == 2 and "nominal" in out.stderr and out.stderr.strip().count("\n") == 0
+
+
+def test_training_runs_joined_by_plus_are_their_mean_each_paired():
+    """A+B+C: the mean over the three runs of each run's paired difference (what the learning
+    targets read), the table column the runs' mean; checked against the runs one by one."""
+    runs = [ARCHIVE / f"ours_lite_main_s{s}" for s in range(3)]
+    reference = ARCHIVE / "guidance_main"
+    rows = [{line.split()[1]: line.split() for line in run(r, reference).stdout.splitlines()[1:]}
+            for r in runs]
+    out = run("+".join(map(str, runs)), reference)
+    assert out.returncode == 0, out.stderr
+    joined = {line.split()[1]: line.split() for line in out.stdout.splitlines()[1:]}
+    for metric in ("success", "collision"):
+        _, _, mine, ref, diff, low, high, pairs = joined[metric]
+        assert abs(float(mine) - sum(float(r[metric][2]) for r in rows) / 3) < 1e-3
+        assert abs(float(diff) - sum(float(r[metric][4]) for r in rows) / 3) < 1e-3
+        assert float(ref) == float(rows[0][metric][3]) and int(pairs) == 1500
+        assert float(low.strip("[,")) <= float(diff) <= float(high.strip("]"))
