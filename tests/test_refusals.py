@@ -268,6 +268,22 @@ def test_ctrl_c_in_training_is_one_line_naming_the_checkpoint_and_the_resume(tmp
 
 
 # ----- accepted and silently wrong ----------------------------------------------------------
+def test_resume_auto_over_another_seeds_checkpoints_is_refused(tmp_path, monkeypatch, capsys):
+    """train.resume=auto resumes the same baseline and seed only: in a folder holding another
+    seed's checkpoints it would start afresh and overwrite them, so it is one line, and the
+    checkpoint is left as it was."""
+    import torch
+
+    held = tmp_path / "checkpoints" / "last.pt"
+    held.parent.mkdir(parents=True)
+    torch.save({"baseline": "ours_lite", "seed": 1, "iteration": 3}, held)
+    before = held.read_bytes()
+    rc = train_main_rc(monkeypatch, [*TINY, "baseline=ours_lite", "seed=0", "train.resume=auto",
+                                     f"hydra.run.dir={tmp_path}"])
+    refused(capsys, rc, "holds the checkpoints of ours_lite seed 1", "resumes ours_lite seed 0 only", "new folder")
+    assert held.read_bytes() == before
+
+
 def test_a_mistyped_objective_is_refused_before_training(tmp_path, monkeypatch, capsys):
     rc = train_main_rc(monkeypatch, [*TINY, "train.objective=bogus", f"hydra.run.dir={tmp_path}"])
     refused(capsys, rc, "train.objective='bogus' is not a metric the run logs")

@@ -44,6 +44,26 @@ def check_run(cfg, output_dir: Path) -> None:
         raise ConfigError(f"{output_dir} already holds a run's checkpoints ({held[-1].name}), which a fresh "
                           f"run would overwrite; continue that run with train.resume={output_dir}, or start "
                           f"this one in a new folder (hydra.run.dir=...)")
+    if cfg.train.resume == "auto" and held:
+        # auto resumes the same baseline and seed only: over another's checkpoints in this folder
+        # it would start afresh and overwrite them.
+        owner = _owner(output_dir / "checkpoints" / LAST if (output_dir / "checkpoints" / LAST).is_file()
+                       else held[-1])
+        mine = (str(cfg.baseline.name), int(cfg.seed))
+        if owner is not None and owner != mine:
+            raise ConfigError(f"{output_dir} holds the checkpoints of {owner[0]} seed {owner[1]}; "
+                              f"train.resume=auto resumes {mine[0]} seed {mine[1]} only, so this run would "
+                              f"overwrite them; start it in a new folder (hydra.run.dir=...)")
+
+
+def _owner(checkpoint: Path) -> tuple[str, int] | None:
+    """(baseline, seed) a checkpoint file says it belongs to; None when it cannot be read (its own
+    load, on resume, says what is wrong with it)."""
+    try:
+        payload = torch.load(checkpoint, map_location="cpu", weights_only=True)
+        return str(payload["baseline"]), int(payload["seed"])
+    except Exception:  # noqa: BLE001 - unreadable or another format: not an owner to compare
+        return None
 
 
 def interrupted_line(output_dir: Path, overrides) -> str:
