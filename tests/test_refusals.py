@@ -411,3 +411,22 @@ def test_json_of_the_summary_is_untouched_by_a_refusal(eval_dirs, tmp_path, caps
     assert main([str(eval_dirs), "--out", str(tmp_path / "none"), "--n-boot", "0"]) == 2
     assert not (tmp_path / "none").exists()
     json.loads((eval_dirs / "good" / "eval_meta.json").read_text())
+
+
+def test_an_eval_resume_over_damaged_json_is_one_line(tmp_path, capsys):
+    """pursuit-eval into a folder an earlier evaluation left: a damaged eval_meta.json, or a
+    finished setting's damaged summary.json, is one line naming the file and the fix (it was a
+    bare json.loads), and after the fix the evaluation runs."""
+    from pursuit.evaluation.eval import run_app
+
+    assert run_app([*EVAL, f"hydra.run.dir={tmp_path}"]) == 0
+    capsys.readouterr()
+    summary = next((tmp_path / "settings").glob("*/summary.json"))
+    summary.write_text("{ half")
+    refused(capsys, run_app([*EVAL, f"hydra.run.dir={tmp_path}"]), f"{summary} is damaged", "delete")
+    meta = tmp_path / "eval_meta.json"
+    meta.write_text("[1, 2]")
+    refused(capsys, run_app([*EVAL, f"hydra.run.dir={tmp_path}"]), f"{meta} is damaged", "delete it")
+    meta.unlink()
+    summary.unlink()
+    assert run_app([*EVAL, f"hydra.run.dir={tmp_path}"]) == 0

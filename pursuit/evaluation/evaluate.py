@@ -221,10 +221,22 @@ def _write_json(obj, path: Path) -> None:
     tmp.replace(path)
 
 
+def read_json(path: Path, fix: str) -> dict:
+    """A JSON object this evaluation wrote earlier; one line naming the file and ``fix`` when it
+    is damaged (the writes are atomic, so only an edit or another program damages one)."""
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise EvalConfigError(f"{path} is damaged ({type(err).__name__}); {fix}") from None
+    if not isinstance(value, dict):
+        raise EvalConfigError(f"{path} is damaged (not a JSON object); {fix}")
+    return value
+
+
 def _check_resume(out_dir: Path, meta: dict) -> None:
     path = out_dir / "eval_meta.json"
     if path.is_file():
-        old = json.loads(path.read_text())
+        old = read_json(path, "delete it to evaluate into this folder afresh, or use a new hydra.run.dir")
         diff = [k for k in meta if old.get(k) != meta[k]]
         if diff:
             k = diff[0]
@@ -381,7 +393,8 @@ class SuiteRun:
         d = self.setting_dir(setting)
         if (d / "episodes.csv").is_file() and (d / "summary.json").is_file():
             self.log(f"[{setting.name}] already evaluated, skipped")
-            return metrics.read_csv(d / "episodes.csv"), json.loads((d / "summary.json").read_text())
+            summary = read_json(d / "summary.json", f"delete {d} to evaluate that setting again")
+            return metrics.read_csv(d / "episodes.csv"), summary
         return None, None
 
     def per_setting(self, setting, seed_list) -> list:
