@@ -373,6 +373,22 @@ def test_pursuit_sweep_leaves_an_empty_study_file_as_it_is(tmp_path, capsys):
     assert (tmp_path / "study.db").stat().st_size == 0
 
 
+def test_pursuit_sweep_leaves_another_sqlite_database_as_it_is(tmp_path, capsys):
+    """An SQLite file that is not an Optuna study: one line, and no Optuna table is written into it
+    (opening it with Optuna's storage created them)."""
+    import sqlite3
+
+    pytest.importorskip("optuna")
+    from pursuit.reporting.sweep import main
+
+    db = tmp_path / "study.db"
+    with sqlite3.connect(db) as con:
+        con.execute("CREATE TABLE results (run TEXT, score REAL)")
+    before = db.read_bytes()
+    refused(capsys, main([str(tmp_path)]), "without Optuna's tables (its tables: results)")
+    assert db.read_bytes() == before
+
+
 def test_a_full_disk_names_the_file_and_says_the_disk_is_full(tmp_path, monkeypatch):
     from pursuit.cli_args import os_error_line
     from pursuit.world import cache

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import sqlite3
 import sys
+from contextlib import closing
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -40,6 +42,14 @@ def load_trials(sweep_dir: str | Path) -> tuple[str, list[dict]]:
         what = "empty (0 bytes)" if not header else "not an SQLite database"
         raise SweepReportError(f"{db} is {what}, not an Optuna study; pass the hydra.sweep.dir of a "
                                f"pursuit_optuna sweep (the file was left as it is)")
+    tables = _tables(db)
+    if not tables:  # a sweep starting now creates Optuna's tables: left to Optuna's retries below
+        pass
+    elif not {"studies", "trials"} <= tables:
+        shown = ", ".join(sorted(tables)[:5]) or "none"
+        raise SweepReportError(f"{db} is an SQLite database without Optuna's tables (its tables: {shown}), "
+                               f"not an Optuna study; pass the hydra.sweep.dir of a pursuit_optuna sweep "
+                               f"(the file was left as it is)")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:  # opened once, with the sweeper's retries: a sweep may be creating the file right now
         storage = open_storage(f"sqlite:///{db.resolve()}")
@@ -52,6 +62,16 @@ def load_trials(sweep_dir: str | Path) -> tuple[str, list[dict]]:
     trials = [{"number": t.number, "state": t.state.name, "value": t.value, "params": dict(t.params)}
               for t in study.get_trials(deepcopy=False)]
     return names[0], trials
+
+
+def _tables(db: Path) -> set[str]:
+    """The table names of an SQLite file, read-only: Optuna's storage creates its tables in any
+    database it opens, so a foreign one is recognised before Optuna sees it."""
+    try:
+        with closing(sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True)) as con:
+            return {row[0] for row in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    except sqlite3.Error as err:
+        raise SweepReportError(f"{db} is not a readable SQLite database ({err})") from None
 
 
 def markdown(name: str, trials: list[dict], failed_value: float = -1.0) -> str:
