@@ -32,7 +32,8 @@ def full_observations(n: int, seed: int = 0) -> torch.Tensor:
     mates = obs[..., BLOCKS["teammates"].slice].unflatten(-1, (3, 8))
     mates[..., 0:3] *= 0.1  # within ~6 m
     mates[..., 7] = 1.0  # alive
-    obs[..., BLOCKS["guidance"].slice] = torch.nn.functional.normalize(obs[..., BLOCKS["guidance"].slice], dim=-1)
+    guidance = BLOCKS["guidance"].slice
+    obs[..., guidance] = torch.nn.functional.normalize(obs[..., guidance], dim=-1)
     obs[..., BLOCKS["mode"].slice] = (torch.rand(n, N_AGENTS, 1, generator=g) > 0.5).float()
     obs[..., BLOCKS["delay"].slice] = 0.0
     return obs
@@ -55,7 +56,8 @@ def test_on_the_full_profile_it_is_apf_pn_g_exactly():
 def test_on_the_lite_profile_it_is_apf_pn_g_without_the_teammate_term():
     obs = full_observations(64, seed=1)
     lite = obs[..., LITE_INDEX]
-    no_mates = ApfPnController(tuple(ENV.max_speed), lidar_range=float(ENV.lidar_range), teammate_gain=0.0)(obs)
+    no_mates = ApfPnController(tuple(ENV.max_speed), lidar_range=float(ENV.lidar_range),
+                               teammate_gain=0.0)(obs)
     torch.testing.assert_close(prior_action(lite, LITE, BARE), no_mates, atol=0, rtol=0)
     # The teammates push in the full controller, so the two forms differ (the test can fail).
     full = make_apf_pn_policy(ENV)(td_of(obs))["agents", "action"]
@@ -90,4 +92,5 @@ def test_it_is_the_greedy_action_of_an_untrained_residual_actor():
 
 def test_a_profile_without_the_lidar_is_refused():
     with pytest.raises(ValueError, match="APF\\+PN reads"):
-        make_prior(ENV, {"prior": "apf_pn_g"}, ["target_dp", "target_dv", "self_v", "guidance", "mode", "delay"])
+        make_prior(ENV, {"prior": "apf_pn_g"},
+                   ["target_dp", "target_dv", "self_v", "guidance", "mode", "delay"])

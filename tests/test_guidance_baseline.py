@@ -81,7 +81,8 @@ def test_a_profile_without_guidance_is_refused():
         make_guidance_policy(ENV, ["lidar", "self_v", "self_a"])
 
 
-@pytest.mark.parametrize("name", ["guidance", "intercept", "apf_pn_g_lite"])  # baselines/intercept.py, apf_pn_prior.py
+# INTERCEPT: baselines/intercept.py; APF+PN+G LITE: baselines/apf_pn_prior.py
+@pytest.mark.parametrize("name", ["guidance", "intercept", "apf_pn_g_lite"])
 def test_it_evaluates_as_a_scripted_baseline(tmp_path, name):
     cfg = compose_eval("suite=main", f"baseline={name}")
     source = scripted_source(name)

@@ -280,7 +280,8 @@ def test_resume_auto_over_another_seeds_checkpoints_is_refused(tmp_path, monkeyp
     before = held.read_bytes()
     rc = train_main_rc(monkeypatch, [*TINY, "baseline=ours_lite", "seed=0", "train.resume=auto",
                                      f"hydra.run.dir={tmp_path}"])
-    refused(capsys, rc, "holds the checkpoints of ours_lite seed 1", "resumes ours_lite seed 0 only", "new folder")
+    refused(capsys, rc, "holds the checkpoints of ours_lite seed 1", "resumes ours_lite seed 0 only",
+            "new folder")
     assert held.read_bytes() == before
 
 

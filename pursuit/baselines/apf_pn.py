@@ -91,9 +91,10 @@ class ApfPnController(nn.Module):
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         if observation.shape[-1] != self.obs_dim:
-            fix = "; evaluate it without an observation mask (profile full)" if self.obs_dim == OBS_DIM else ""
-            which = "the full " if self.obs_dim == OBS_DIM else "a "
-            raise ValueError(f"APF+PN reads {which}{self.obs_dim}-D observation, got {observation.shape[-1]}-D{fix}")
+            full = self.obs_dim == OBS_DIM
+            fix = "; evaluate it without an observation mask (profile full)" if full else ""
+            raise ValueError(f"APF+PN reads {'the full' if full else 'a'} {self.obs_dim}-D observation, "
+                             f"got {observation.shape[-1]}-D{fix}")
         obs = observation.to(self.max_speed.dtype)
         at = self.slices
         lidar = obs[..., at["lidar"]] * self.lidar_range
