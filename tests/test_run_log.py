@@ -96,3 +96,28 @@ def test_the_evaluation_command_names_the_map_and_stage_only_when_they_differ():
     assert eval_args(stage5, 5) == ["suite=main"]
     assert eval_args(OmegaConf.create({"env": {"map": "canyon_0.16"}}), 3) == [
         "suite=main", "suite.map=canyon_0.16", "suite.stage=3"]
+
+
+def test_train_log_holds_the_resume_notice_and_the_error_that_stopped_a_run(monkeypatch, capsys, tmp_path):
+    """A batch job reads train.log: a resumed run's notice is there, and a run stopped by an error
+    ends it with the error's line and the checkpoint to resume from (it ended with nothing)."""
+    import pursuit.training.train as train_module
+
+    run = tmp_path / "run"
+    tiny = ["+experiment=tiny", "train.total_frames=256", "train.checkpoint_every=1"]
+    assert run_main(monkeypatch, train_module.main, *tiny, f"hydra.run.dir={run}") == 0
+    last = run / "checkpoints" / "last.pt"
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("boom in the update")
+
+    monkeypatch.setattr(train_module, "ppo_epochs", boom)
+    resumed = tmp_path / "resumed"
+    with pytest.raises(RuntimeError, match="boom"):  # a bug, not bad input: the front door lets it through
+        run_main(monkeypatch, train_module.main, *tiny[:1], "train.total_frames=512", "train.checkpoint_every=1",
+                 f"train.resume={last}", f"hydra.run.dir={resumed}")
+    capsys.readouterr()
+    log = (resumed / "train.log").read_text().splitlines()
+    assert any(line.startswith(f"pursuit-train: resuming {last} at iteration 2") for line in log)
+    assert log[-1].startswith("pursuit-train: stopped by an error: RuntimeError: boom in the update; ")
+    assert log[-1].endswith("nothing was saved")  # into this run's folder: the resume's source is intact

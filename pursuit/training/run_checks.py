@@ -66,16 +66,34 @@ def _owner(checkpoint: Path) -> tuple[str, int] | None:
         return None
 
 
+def last_checkpoint(output_dir: Path) -> tuple[Path, object] | None:
+    """(the run folder's last.pt, its iteration or "?") or None when nothing was saved yet."""
+    last = Path(output_dir) / "checkpoints" / LAST
+    if not last.is_file():
+        return None
+    try:  # the file a kill mid-save leaves is the previous, whole one (writes are atomic)
+        return last, torch.load(last, map_location="cpu", weights_only=True).get("iteration", "?")
+    except Exception:  # noqa: BLE001 - the line still names the file
+        return last, "?"
+
+
+def stopped_line(output_dir: Path, err: BaseException) -> str:
+    """What an error that stopped a run left, for its train.log: the error's first line and the
+    checkpoint it can resume from."""
+    first = str(err).splitlines()[0] if str(err) else ""
+    saved = last_checkpoint(output_dir)
+    left = ("nothing was saved" if saved is None
+            else f"resume from {saved[0]} (iteration {saved[1]}) with train.resume={saved[0]}")
+    return f"stopped by an error: {type(err).__name__}: {first}; {left}"
+
+
 def interrupted_line(output_dir: Path, overrides) -> str:
     """What a Ctrl-C left: the last checkpoint and the command that resumes from it (the run's own
     overrides, in a new run folder), or that nothing was saved yet."""
-    last = output_dir / "checkpoints" / LAST
-    if not last.is_file():
+    saved = last_checkpoint(output_dir)
+    if saved is None:
         return f"interrupted before the first checkpoint: nothing was saved in {output_dir}; rerun to start"
-    try:  # the file a kill mid-save leaves is the previous, whole one (writes are atomic)
-        iteration = torch.load(last, map_location="cpu", weights_only=True).get("iteration", "?")
-    except Exception:  # noqa: BLE001 - the line still names the file
-        iteration = "?"
+    last, iteration = saved
     kept = [o for o in overrides if o.lstrip("+").partition("=")[0] not in ("train.resume", "hydra.run.dir")]
     command = shlex.join(["pursuit-train", *kept, f"train.resume={last}"])
     return f"interrupted; saved {last} (iteration {iteration}); resume with: {command}"

@@ -43,12 +43,7 @@ class RunLog:
         text = text if text.startswith(PREFIX) else PREFIX + text
         if stdout:
             print(text, file=self.stream or sys.stdout, flush=True)
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            with self.path.open("a") as log:
-                log.write(text + "\n")
-        except OSError:  # a full or read-only disk must not stop the training it reports on
-            pass
+        append_line(self.path.parent, text)
 
     def minutes_left(self, frames: int, now: float) -> float:
         """By the frames left at this process's mean rate, or by the time limit if that ends first."""
@@ -88,6 +83,19 @@ class RunLog:
             self.line("evaluate it with: " + shlex.join(command))
         else:
             self.line("no checkpoint was written")
+
+
+def append_line(output_dir: str | Path, text: str) -> None:
+    """``text`` as one line of the run folder's ``train.log`` (the lines printed elsewhere too:
+    the resume notice, the time limit, an error that stopped the run)."""
+    text = text if text.startswith(PREFIX) else PREFIX + text
+    try:
+        path = Path(output_dir) / "train.log"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("a") as log:
+            log.write(text + "\n")
+    except OSError:  # a full or read-only disk must not stop the training it reports on
+        pass
 
 
 def status_line(frames: int, total: int, metrics: dict, elapsed_s: float, minutes_left: float) -> str:

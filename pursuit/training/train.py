@@ -39,7 +39,8 @@ from pursuit.training.chase_starts import set_chase_starts
 from pursuit.training.logging_utils import Progress, batch_metrics, make_logger
 from pursuit.training.lr_schedules import current_lr, step_schedule
 from pursuit.training.models import ResidualCommand
-from pursuit.training.run_checks import check_arguments, check_run, interrupted_line
+from pursuit.training.run_checks import check_arguments, check_run, interrupted_line, stopped_line
+from pursuit.training.run_log import append_line
 from pursuit.world.cache import remove_orphan_temp_files
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
@@ -56,17 +57,18 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     env, policy, loss_module, curriculum = run.env, run.policy, run.loss_module, run.curriculum
     if run.payload is not None:
         ckpt.resume(run)
-        say(f"resuming {run.resume_path} at iteration {run.iteration}, {run.frames} frames")
+        say(f"resuming {run.resume_path} at iteration {run.iteration}, {run.frames} frames", run.output_dir)
     set_stage(env, curriculum.stage)
     set_chase_starts(env, cfg, curriculum.stage, run.device)  # train.chase_starts: a pool per stage
     set_exploration_std(policy, cfg.model, run.frames, cfg.train.total_frames)
     if run.finished:
-        say(f"{run.resume_path} already holds all {run.n_iterations} iterations; nothing to do")
+        say(f"{run.resume_path} already holds all {run.n_iterations} iterations; nothing to do",
+            run.output_dir)
         return run.payload["metrics"]
     collector = run.collector = make_collector(run)
     if run.payload is not None and not ckpt.continue_run(run):
         say(f"{run.resume_path} holds no running episodes of {cfg.train.num_envs} sub-envs; "
-            "starting fresh ones")
+            "starting fresh ones", run.output_dir)
     replay_buffer = make_replay_buffer(run)
     train_keys = train_keys_of(loss_module)
     update, critic_update = make_updates(run)
@@ -117,7 +119,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         if periodic or out_of_time or run.finished:
             ckpt.save(run, metrics, periodic=periodic)
         if out_of_time:
-            say(f"time limit of {cfg.train.time_limit_min} min reached at {run.frames} frames")
+            say(f"time limit of {cfg.train.time_limit_min} min reached at {run.frames} frames",
+                run.output_dir)
             break
         iteration_start = time.perf_counter()
     progress.close(run.checkpoint_dir / ckpt.LAST, cfg)  # the summary: the checkpoint, how to evaluate it
@@ -135,7 +138,7 @@ def make_updates(run) -> tuple:
     stored_dtype = run.stored_cfg.train.update_dtype if run.stored_cfg is not None else None
     cfg.train.update_dtype, line = resolve_update_dtype(cfg.train.update_dtype, run.device, stored_dtype)
     if line is not None:
-        say(line)
+        say(line, run.output_dir)
     bf16 = cfg.train.update_dtype == "bfloat16"
     update = make_update(run.loss_module, run.optim, cfg.train.max_grad_norm, bf16)
     critic_update = make_update(run.loss_module, run.optim, cfg.train.max_grad_norm, bf16, actor=False)
@@ -211,8 +214,11 @@ class DivergedError(PursuitError):
     resume from."""
 
 
-def say(line: str) -> None:
+def say(line: str, output_dir: str | Path | None = None) -> None:
+    """One line to stderr, and to the run folder's ``train.log`` when given (a batch job's log)."""
     print(f"pursuit-train: {line}", file=sys.stderr)
+    if output_dir is not None:
+        append_line(output_dir, line)
 
 
 def make_update(loss_module, optim, max_grad_norm: float | None, bf16: bool = False, actor: bool = True):
@@ -269,15 +275,22 @@ CONF_DIR = str(CONF_PATH)  # Hydra takes a str; pursuit.config.CONF_DIR is the o
 
 def run_job(cfg: DictConfig, output_dir: Path) -> float:
     """One job of the app: check the run folder, train, return the objective (what a sweep reads)."""
+    check_run(cfg, output_dir)
     try:
-        check_run(cfg, output_dir)
         metrics = train(cfg, output_dir)
     except KeyboardInterrupt:
         hydra_cfg = HydraConfig.get()
+        line = interrupted_line(output_dir, hydra_cfg.overrides.task)
+        append_line(output_dir, line)
         if hydra_cfg.mode == RunMode.MULTIRUN:
             raise
-        print(f"pursuit-train: {interrupted_line(output_dir, hydra_cfg.overrides.task)}", file=sys.stderr)
+        print(f"pursuit-train: {line}", file=sys.stderr)
         sys.exit(130)  # the shell's code for a run ended by Ctrl-C
+    except Exception as err:
+        # The front door prints the one line; train.log, which a batch job reads, says it too,
+        # with the checkpoint the run can resume from.
+        append_line(output_dir, stopped_line(output_dir, err))
+        raise
     return objective(cfg, metrics, output_dir)
 
 
