@@ -113,9 +113,10 @@ def test_train_log_holds_the_resume_notice_and_the_error_that_stopped_a_run(monk
 
     monkeypatch.setattr(train_module, "ppo_epochs", boom)
     resumed = tmp_path / "resumed"
-    with pytest.raises(RuntimeError, match="boom"):  # a bug, not bad input: the front door lets it through
-        run_main(monkeypatch, train_module.main, *tiny[:1], "train.total_frames=512", "train.checkpoint_every=1",
-                 f"train.resume={last}", f"hydra.run.dir={resumed}")
+    # a bug, not bad input: the front door lets it through
+    with pytest.raises(RuntimeError, match="boom"):
+        run_main(monkeypatch, train_module.main, *tiny[:1], "train.total_frames=512",
+                 "train.checkpoint_every=1", f"train.resume={last}", f"hydra.run.dir={resumed}")
     capsys.readouterr()
     log = (resumed / "train.log").read_text().splitlines()
     assert any(line.startswith(f"pursuit-train: resuming {last} at iteration 2") for line in log)
