@@ -16,7 +16,6 @@ afterwards. Outputs, in the run directory (docs/evaluation.md):
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +33,7 @@ from pursuit.evaluation import metrics
 from pursuit.evaluation.config import EvalConfigError, Setting, resolve_counts, suite_settings
 from pursuit.evaluation.packing import apply_packing, can_pack, packed_setting, setting_values, split_outcome
 from pursuit.evaluation.policies import PolicySource
+from pursuit.evaluation.run_files import check_resume, read_json, write_json
 from pursuit.training.builders import make_env
 from pursuit.transforms import ActionDelay, ObservationNoise
 
@@ -215,39 +215,6 @@ def episode_table(
     })  # fmt: skip
 
 
-def _write_json(obj, path: Path) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
-    tmp.replace(path)
-
-
-def read_json(path: Path, fix: str) -> dict:
-    """A JSON object this evaluation wrote earlier; one line naming the file and ``fix`` when it
-    is damaged (the writes are atomic, so only an edit or another program damages one)."""
-    try:
-        value = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise EvalConfigError(f"{path} is damaged ({type(err).__name__}); {fix}") from None
-    if not isinstance(value, dict):
-        raise EvalConfigError(f"{path} is damaged (not a JSON object); {fix}")
-    return value
-
-
-def _check_resume(out_dir: Path, meta: dict) -> None:
-    path = out_dir / "eval_meta.json"
-    if path.is_file():
-        old = read_json(path, "delete it to evaluate into this folder afresh, or use a new hydra.run.dir")
-        diff = [k for k in meta if old.get(k) != meta[k]]
-        if diff:
-            k = diff[0]
-            raise EvalConfigError(
-                f"{out_dir} holds an evaluation with {k}={old.get(k)!r}, not {meta[k]!r}; "
-                "resume with the same settings or use a new hydra.run.dir"
-            )
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(meta, path)
-
-
 def evaluate_suite(
     source: PolicySource,
     suite,
@@ -292,7 +259,7 @@ def evaluate_suite(
         "env_overrides": {k: v for k, v in (env_overrides or {}).items() if v is not None},
         "source": source.meta, "packed": pack,
     }  # fmt: skip
-    _check_resume(out_dir, meta)
+    check_resume(out_dir, meta)
     if env_factory is None:
 
         def env_factory(env_cfg, setting, n):
@@ -313,7 +280,7 @@ def evaluate_suite(
         tables.append(table)
         summaries[setting.name] = summary
     metrics.write_csv(metrics.concat_tables(tables), out_dir / "episodes.csv")
-    _write_json({"meta": meta, "settings": summaries}, out_dir / "summary.json")
+    write_json({"meta": meta, "settings": summaries}, out_dir / "summary.json")
     return summaries
 
 
@@ -423,7 +390,7 @@ class SuiteRun:
         summary.update(setting=setting.name, value=setting.value, method=self.source.method,
                        suite=self.suite.name)
         metrics.write_csv(table, self.setting_dir(setting) / "episodes.csv")
-        _write_json(summary, self.setting_dir(setting) / "summary.json")
+        write_json(summary, self.setting_dir(setting) / "summary.json")
         if tracker is not None:
             tracker.log_setting(setting.name, summary, table)
         return summary
