@@ -12,7 +12,9 @@ the observation the actor has, with the gains of APF+PN+G's stated rule (never c
 - on the 50-D lite profile (OURS-LITE) the teammate block is masked, so there is no teammate
   repulsion: the scripted row ``baseline=apf_pn_g_lite`` (APF+PN+G LITE) flies this form;
 - with ``model.prior_brake`` (the residual preset's default) the command is then braked on the
-  LiDAR exactly as GUIDANCE's is (`GuidancePrior.brake`); the scripted row brakes the same way.
+  LiDAR exactly as GUIDANCE's is (`GuidancePrior.brake`); the scripted row brakes the same way;
+- its yaw turn is APF+PN+G's (2 action units per radian toward the attraction), so
+  ``model.prior_yaw_gain``, GUIDANCE's, does not apply to it.
 
 An untrained residual actor's greedy action is this command exactly (tests/test_apf_pn_prior.py).
 A project addition: the paper has no such prior.
