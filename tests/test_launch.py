@@ -137,7 +137,7 @@ def test_a_second_invocation_launches_nothing(grids, monkeypatch, capsys):
     assert time.perf_counter() - start < 20
     out = capsys.readouterr().out
     assert "train: 4 jobs in the grid (4 complete)" in out
-    assert "eval: 16 jobs in the grid (16 complete)" in out  # (4 runs + 4 scripted) x 2 suites
+    assert "eval: 18 jobs in the grid (18 complete)" in out  # (4 runs + 5 scripted) x 2 suites
     assert out.count("nothing to launch") == 2 and "nothing to do" in out
     assert {p: p.stat().st_mtime_ns for p in checkpoints} == before
 
@@ -178,7 +178,7 @@ def test_only_missing_and_unfinished_jobs_are_launched(grids, tmp_path, capsys):
     assert "skipped ours_lite/seed1: training not finished (iteration 1)" in out
     sweeps = [line for line in out.splitlines() if line.startswith("would run:")]
     assert "checkpoint=ctde_mappo/seed0,ours_lite/seed0 suite=main" in sweeps[0]
-    assert "baseline=apf_pn,apf_pn_g,guidance,intercept,apf_pn_g_lite suite=main" in sweeps[1]  # one sweep
+    assert "baseline=apf_pn,apf_pn_g,apf_pn_g_lite,guidance,intercept suite=main" in sweeps[1]  # one sweep
 
 
 @given(st.sets(st.tuples(st.integers(0, 4), st.integers(0, 5)), max_size=30))
