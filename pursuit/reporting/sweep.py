@@ -43,9 +43,8 @@ def load_trials(sweep_dir: str | Path) -> tuple[str, list[dict]]:
         raise SweepReportError(f"{db} is {what}, not an Optuna study; pass the hydra.sweep.dir of a "
                                f"pursuit_optuna sweep (the file was left as it is)")
     tables = _tables(db)
-    if not tables:  # a sweep starting now creates Optuna's tables: left to Optuna's retries below
-        pass
-    elif not {"studies", "trials"} <= tables:
+    # No tables yet: a sweep starting now is creating them, left to Optuna's retries below.
+    if tables and not {"studies", "trials"} <= tables:
         shown = ", ".join(sorted(tables)[:5]) or "none"
         raise SweepReportError(f"{db} is an SQLite database without Optuna's tables (its tables: {shown}), "
                                f"not an Optuna study; pass the hydra.sweep.dir of a pursuit_optuna sweep "

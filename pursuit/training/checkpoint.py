@@ -206,6 +206,16 @@ def checkpoint_file(path: str | Path) -> Path | None:
     return path if path.is_file() else None
 
 
+def owner(path: str | Path) -> tuple[str, int] | None:
+    """(baseline, seed) a checkpoint file says it belongs to; None when it cannot be read or says
+    neither (its own load, on resume, says what is wrong with it)."""
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        return str(payload["baseline"]), int(payload["seed"])
+    except Exception:  # noqa: BLE001 - unreadable or another format: no owner to compare
+        return None
+
+
 def resolve_resume(resume: str | None, output_dir: str | Path, baseline: str, seed: int) -> Path | None:
     """Map ``train.resume`` to a checkpoint file.
 
@@ -217,14 +227,9 @@ def resolve_resume(resume: str | None, output_dir: str | Path, baseline: str, se
     if resume is None or resume == "":
         return None
     if resume == "auto":
-        candidates = []
-        for last in Path(output_dir).parent.glob(f"*/checkpoints/{LAST}"):
-            try:
-                payload = torch.load(last, map_location="cpu", weights_only=True)
-            except Exception:  # noqa: BLE001 - an unreadable sibling is skipped, not fatal
-                continue
-            if payload.get("baseline") == baseline and payload.get("seed") == seed:
-                candidates.append(last)
+        # An unreadable sibling has no owner: skipped, not fatal.
+        candidates = [last for last in Path(output_dir).parent.glob(f"*/checkpoints/{LAST}")
+                      if owner(last) == (baseline, seed)]
         return max(candidates, key=lambda p: p.stat().st_mtime, default=None)
     file = checkpoint_file(resume)
     if file is None and Path(resume).is_dir():

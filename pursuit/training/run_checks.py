@@ -13,7 +13,7 @@ import torch
 
 from pursuit.config import ConfigError
 from pursuit.names import check_override_names
-from pursuit.training.checkpoint import LAST
+from pursuit.training.checkpoint import LAST, owner
 from pursuit.training.logging_utils import check_objective
 from pursuit.world.cache import remove_orphan_temp_files
 
@@ -47,23 +47,13 @@ def check_run(cfg, output_dir: Path) -> None:
     if cfg.train.resume == "auto" and held:
         # auto resumes the same baseline and seed only: over another's checkpoints in this folder
         # it would start afresh and overwrite them.
-        owner = _owner(output_dir / "checkpoints" / LAST if (output_dir / "checkpoints" / LAST).is_file()
+        theirs = owner(output_dir / "checkpoints" / LAST if (output_dir / "checkpoints" / LAST).is_file()
                        else held[-1])
         mine = (str(cfg.baseline.name), int(cfg.seed))
-        if owner is not None and owner != mine:
-            raise ConfigError(f"{output_dir} holds the checkpoints of {owner[0]} seed {owner[1]}; "
+        if theirs is not None and theirs != mine:
+            raise ConfigError(f"{output_dir} holds the checkpoints of {theirs[0]} seed {theirs[1]}; "
                               f"train.resume=auto resumes {mine[0]} seed {mine[1]} only, so this run would "
                               f"overwrite them; start it in a new folder (hydra.run.dir=...)")
-
-
-def _owner(checkpoint: Path) -> tuple[str, int] | None:
-    """(baseline, seed) a checkpoint file says it belongs to; None when it cannot be read (its own
-    load, on resume, says what is wrong with it)."""
-    try:
-        payload = torch.load(checkpoint, map_location="cpu", weights_only=True)
-        return str(payload["baseline"]), int(payload["seed"])
-    except Exception:  # noqa: BLE001 - unreadable or another format: not an owner to compare
-        return None
 
 
 def last_checkpoint(output_dir: Path) -> tuple[Path, object] | None:
